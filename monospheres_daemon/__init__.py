@@ -1,0 +1,1 @@
+"""monospheres: MonoSpheres monocular exploration daemon."""

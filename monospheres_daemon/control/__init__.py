@@ -1,0 +1,1 @@
+"""Flight core: trajectory tracking, heading, safety checks, mission state machine. Pure."""

@@ -1,0 +1,25 @@
+"""Options of the explorer (Section V of the paper); defaults are the paper's and the reference's."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from monospheres_daemon.options import option
+
+
+@dataclass(frozen=True)
+class ExplorationOptions:
+    """Viewpoint sampling, next-best-view selection, blocking and sphere-graph planning."""
+
+    viewpoint_samples: int = option(300, lo=1, hi=100_000, doc="viewpoints sampled per planning iteration")
+    min_frontiers_per_viewpoint: int = option(7, lo=1, hi=10_000, doc="frontiers a viewpoint must see")
+    frontier_visibility_distance: float = option(10.0, lo=0.5, hi=200.0, unit="m", doc="frontier seen up to this range")
+    blocking_distance: float = option(7.0, lo=0.0, hi=200.0, unit="m", doc="no viewpoint this close to a visited one")
+    blocking_heading: float = option(1.047198, lo=0.0, hi=3.1416, unit="rad",
+                                     doc="... with a heading difference below this")
+    blocking_enabled: bool = option(True, doc="viewpoint blocking (VPB)")
+    local_radius: float = option(15.0, lo=0.5, hi=1000.0, unit="m", doc="local exploration radius tried first")
+    min_planning_radius: float = option(1.6, lo=0.0, hi=50.0, unit="m", doc="spheres smaller than this are not used")
+    clearance_weight: float = option(50.0, lo=0.0, hi=10_000.0, doc="w in the edge cost d*(1 + w*s^2)")
+    reaching_distance: float = option(1.0, lo=0.05, hi=20.0, unit="m", doc="a viewpoint counts as reached within this")
+    replan_rate: float = option(5.0, lo=0.1, hi=100.0, unit="Hz", doc="planning iterations per second")

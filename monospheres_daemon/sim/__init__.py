@@ -1,0 +1,1 @@
+"""Simulator: worlds, sparse monocular VIO sensor model, dynamics, metrics, SITL vehicle."""

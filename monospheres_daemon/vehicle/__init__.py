@@ -1,0 +1,1 @@
+"""Vehicle interface and autopilot backends (PX4 via MAVSDK, ArduPilot via pymavlink)."""
