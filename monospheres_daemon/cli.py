@@ -14,7 +14,15 @@ from monospheres_daemon.options import ConfigError
 
 #: (command words, module, help). Grouped commands share their first word ("bench mapping").
 COMMANDS: list[tuple[tuple[str, ...], str, str]] = [
+    (("vio", "openvins"), "vio_adapters.openvins", "OpenVINS topics via zenoh-bridge-ros2dds -> VIO messages"),
+    (("replay",), "monospheres_daemon.commands.replay", "publish the OpenVINS topics of a ROS 1/2 bag as VIO messages"),
+    (("bench", "openvins"), "monospheres_daemon.bench.openvins", "time the OpenVINS adapter per frame (300 points)"),
+    (("cmd",), "monospheres_daemon.commands.cmd", "send one ground-station command and print the reply"),
     (("bench", "mapping"), "monospheres_daemon.bench.mapping", "time the sphere-map update on a synthetic flight"),
+    (("bench", "planning"), "monospheres_daemon.bench.planning", "time exploration planning on a synthetic maze map"),
+    (("sim", "render"), "monospheres_daemon.commands.sim_render", "draw a simulated world (top-down and oblique)"),
+    (("bench", "sim"), "monospheres_daemon.bench.sim", "simulator speed: simulated seconds per wall-clock second"),
+    (("sitl",), "monospheres_daemon.commands.sitl", "run the PX4-like SITL vehicle (MAVLink on 127.0.0.1)"),
 ]
 
 

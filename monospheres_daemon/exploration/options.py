@@ -14,6 +14,12 @@ class ExplorationOptions:
     viewpoint_samples: int = option(300, lo=1, hi=100_000, doc="viewpoints sampled per planning iteration")
     min_frontiers_per_viewpoint: int = option(7, lo=1, hi=10_000, doc="frontiers a viewpoint must see")
     frontier_visibility_distance: float = option(10.0, lo=0.5, hi=200.0, unit="m", doc="frontier seen up to this range")
+    viewpoint_fov: float = option(2.094395, lo=0.01, hi=6.2832, unit="rad",
+                                  doc="horizontal field of view in which a viewpoint sees frontiers")
+    viewpoint_vertical_fov: float = option(1.570796, lo=0.01, hi=3.1416, unit="rad",
+                                           doc="vertical field of view in which a viewpoint sees frontiers")
+    cost_discount: float = option(0.05, lo=0.0, hi=100.0, unit="1/m",
+                                  doc="lambda in the NBV score frontiers*exp(-lambda*path_cost)")
     blocking_distance: float = option(7.0, lo=0.0, hi=200.0, unit="m", doc="no viewpoint this close to a visited one")
     blocking_heading: float = option(1.047198, lo=0.0, hi=3.1416, unit="rad",
                                      doc="... with a heading difference below this")
@@ -21,5 +27,7 @@ class ExplorationOptions:
     local_radius: float = option(15.0, lo=0.5, hi=1000.0, unit="m", doc="local exploration radius tried first")
     min_planning_radius: float = option(1.6, lo=0.0, hi=50.0, unit="m", doc="spheres smaller than this are not used")
     clearance_weight: float = option(50.0, lo=0.0, hi=10_000.0, doc="w in the edge cost d*(1 + w*s^2)")
+    clearance_radius: float = option(4.0, lo=0.1, hi=100.0, unit="m",
+                                     doc="s = max(0, 1 - r/clearance_radius): spheres this large are not penalised")
     reaching_distance: float = option(1.0, lo=0.05, hi=20.0, unit="m", doc="a viewpoint counts as reached within this")
     replan_rate: float = option(5.0, lo=0.1, hi=100.0, unit="Hz", doc="planning iterations per second")

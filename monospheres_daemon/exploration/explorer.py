@@ -1,0 +1,203 @@
+"""The explorer: one planning iteration from a map snapshot to a goal viewpoint and the path to it.
+
+Each :meth:`Explorer.plan` call searches the sphere graph once from the vehicle, samples viewpoints
+around the frontiers within ``local_radius`` of the vehicle first and around all frontiers only when
+no local viewpoint is valid, scores them (:mod:`next_best_view`) and plans the path to the best one.
+Exploration is done when no valid viewpoint is reachable. Visited viewpoints are blocked
+(:mod:`viewpoint_blocking`) when ``blocking_enabled``. The class holds only the blocked set, the random
+generator and a one-snapshot cache; time comes from the injected clock and is used for timings only.
+"""
+
+from __future__ import annotations
+
+import enum
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from monospheres_daemon.exploration.free_space import as_points
+from monospheres_daemon.exploration.next_best_view import ranked_viewpoints, viewpoint_scores
+from monospheres_daemon.exploration.options import ExplorationOptions
+from monospheres_daemon.exploration.sphere_graph_planner import GraphSearch, PlannedPath, SphereGraph
+from monospheres_daemon.exploration.viewpoint_blocking import Viewpoint, ViewpointBlocking
+from monospheres_daemon.exploration.viewpoints import ViewpointCandidates, sample_viewpoints
+from monospheres_daemon.geometry import Box, FloatArray
+from monospheres_daemon.mapping.snapshot import MapSnapshot
+
+#: Best-scored candidates tried for a path before the next stage.
+PATH_ATTEMPTS = 5
+
+
+class PlanStatus(enum.Enum):
+    GOAL = "goal"  # a viewpoint and the path to it
+    DONE = "done"  # no reachable valid viewpoint left: exploration finished
+    NO_START = "no_start"  # the vehicle is in no usable sphere (or its pose is not finite)
+
+
+@dataclass(frozen=True)
+class ExplorationPlan:
+    """The result of one planning iteration.
+
+    Attributes:
+        status: see :class:`PlanStatus`.
+        viewpoint: the goal pose (GOAL only).
+        path: the path from the vehicle to the goal (GOAL only).
+        frontiers_seen: frontiers in view from the goal (0 unless GOAL).
+        candidates: valid viewpoints found in the stage that produced the goal.
+        local: whether the goal came from the local stage (within ``local_radius``).
+        reason: a human-readable explanation for DONE and NO_START.
+        dropped: malformed snapshot entries ignored (spheres, edges, frontiers), for the caller to log.
+        timings_ms: per stage: ``graph``, ``sampling``, ``scoring``, ``path``, ``total`` (ms).
+    """
+
+    status: PlanStatus
+    viewpoint: Viewpoint | None = None
+    path: PlannedPath | None = None
+    frontiers_seen: int = 0
+    candidates: int = 0
+    local: bool = False
+    reason: str = ""
+    dropped: int = 0
+    timings_ms: dict[str, float] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class _MapCache:
+    snapshot: MapSnapshot
+    graph: SphereGraph
+    frontiers: FloatArray
+    frontier_tree: cKDTree
+    dropped: int
+
+
+class Explorer:
+    """Greedy next-best-view exploration on sphere-map snapshots (world ENU, metres, radians)."""
+
+    def __init__(
+        self,
+        options: ExplorationOptions,
+        bounds: Box,
+        vehicle_radius: float,
+        seed: int = 0,
+        clock: Callable[[], float] = time.perf_counter,
+    ) -> None:
+        self.options = options
+        self.bounds = bounds
+        self.vehicle_radius = vehicle_radius
+        self._clock = clock
+        self._rng = np.random.default_rng(seed)
+        self._blocking = ViewpointBlocking(options.blocking_distance, options.blocking_heading)
+        self._cache: _MapCache | None = None
+
+    @property
+    def blocked_viewpoints(self) -> tuple[Viewpoint, ...]:
+        return self._blocking.viewpoints
+
+    def mark_reached(self, viewpoint: Viewpoint) -> None:
+        """Record a visited viewpoint; it blocks new viewpoints around it if blocking is enabled."""
+        if self.options.blocking_enabled:
+            self._blocking.add(viewpoint)
+
+    def plan(self, snapshot: MapSnapshot, position: FloatArray, yaw: float, now: float) -> ExplorationPlan:
+        """One iteration from the vehicle at ``position`` ``(3,)`` with ``yaw`` (rad) at time ``now`` (s).
+
+        ``yaw`` and ``now`` do not change the choice (the heading policy lies with the controller); a
+        non-finite ``yaw`` is still refused as a broken pose.
+        """
+        clock = self._clock
+        t0 = clock()
+        timings: dict[str, float] = {}
+        p = np.asarray(position, dtype=np.float64).reshape(-1)
+        if p.shape != (3,) or not np.isfinite(p).all() or not np.isfinite(yaw):
+            return self._stop(PlanStatus.NO_START, "vehicle pose is not finite", 0, t0, timings)
+        cache = self._map(snapshot)
+        search = cache.graph.search(p)
+        timings["graph"] = (clock() - t0) * 1e3
+        if search is None:
+            reason = "map has no usable sphere" if len(cache.graph) == 0 else "vehicle is in no usable sphere"
+            return self._stop(PlanStatus.NO_START, reason, cache.dropped, t0, timings)
+        if len(cache.frontiers) == 0:
+            return self._stop(PlanStatus.DONE, "no frontiers", cache.dropped, t0, timings)
+
+        anchor_range = self.options.local_radius + self.options.frontier_visibility_distance
+        near = np.linalg.norm(cache.frontiers - p, axis=1) <= anchor_range
+        stages = [(np.flatnonzero(near), (p, self.options.local_radius), True),
+                  (np.arange(len(cache.frontiers)), None, False)]
+        blocking = self._blocking if self.options.blocking_enabled else None
+        for anchors, region, local in stages:
+            if len(anchors) == 0:
+                continue
+            t = clock()
+            candidates = sample_viewpoints(cache.graph, search, cache.frontiers, cache.frontier_tree, anchors,
+                                           self.options, self.bounds, blocking, self._rng, region)
+            timings["sampling"] = timings.get("sampling", 0.0) + (clock() - t) * 1e3
+            plan = self._best(cache, search, candidates, local, timings)
+            if plan is not None:
+                return self._finish(plan, t0, timings)
+        return self._stop(PlanStatus.DONE, "no reachable viewpoint left", cache.dropped, t0, timings)
+
+    def plan_home(self, snapshot: MapSnapshot, position: FloatArray, home: FloatArray) -> PlannedPath | None:
+        """Path from ``position`` to ``home`` (both ``(3,)``, m); ``None`` if there is none."""
+        p = np.asarray(position, dtype=np.float64).reshape(-1)
+        h = np.asarray(home, dtype=np.float64).reshape(-1)
+        if p.shape != (3,) or h.shape != (3,) or not (np.isfinite(p).all() and np.isfinite(h).all()):
+            return None
+        graph = self._map(snapshot).graph
+        search = graph.search(p)
+        return None if search is None else graph.route(search, h)
+
+    def path_still_valid(self, snapshot: MapSnapshot, path: PlannedPath, vehicle_radius: float) -> bool:
+        """Whether every segment of ``path`` still lies in the free space of ``snapshot``."""
+        if vehicle_radius == self.vehicle_radius:
+            graph = self._map(snapshot).graph
+        else:
+            graph = SphereGraph(snapshot, self.options, vehicle_radius)
+        return graph.path_is_free(path.waypoints)
+
+    def _best(
+        self,
+        cache: _MapCache,
+        search: GraphSearch,
+        candidates: ViewpointCandidates,
+        local: bool,
+        timings: dict[str, float],
+    ) -> ExplorationPlan | None:
+        if len(candidates) == 0:
+            return None
+        t = self._clock()
+        _, scores = viewpoint_scores(candidates, cache.graph, search, self.options)
+        order = ranked_viewpoints(scores)[:PATH_ATTEMPTS]
+        timings["scoring"] = timings.get("scoring", 0.0) + (self._clock() - t) * 1e3
+        t = self._clock()
+        try:
+            for k in order:
+                if scores[k] <= 0.0:
+                    break
+                path = cache.graph.route(search, candidates.positions[k])
+                if path is not None:
+                    return ExplorationPlan(PlanStatus.GOAL, viewpoint=candidates.viewpoint(int(k)), path=path,
+                                           frontiers_seen=int(candidates.frontiers_seen[k]),
+                                           candidates=len(candidates), local=local, dropped=cache.dropped)
+            return None
+        finally:
+            timings["path"] = timings.get("path", 0.0) + (self._clock() - t) * 1e3
+
+    def _map(self, snapshot: MapSnapshot) -> _MapCache:
+        if self._cache is None or self._cache.snapshot is not snapshot:
+            graph = SphereGraph(snapshot, self.options, self.vehicle_radius)
+            raw = as_points(snapshot.frontiers)
+            f = raw[np.isfinite(raw).all(axis=1)]
+            malformed = 0 if len(raw) or np.size(snapshot.frontiers) == 0 else 1
+            self._cache = _MapCache(snapshot, graph, f, cKDTree(f), graph.dropped + len(raw) - len(f) + malformed)
+        return self._cache
+
+    def _stop(self, status: PlanStatus, reason: str, dropped: int, t0: float,
+              timings: dict[str, float]) -> ExplorationPlan:
+        return self._finish(ExplorationPlan(status, reason=reason, dropped=dropped), t0, timings)
+
+    def _finish(self, plan: ExplorationPlan, t0: float, timings: dict[str, float]) -> ExplorationPlan:
+        timings["total"] = (self._clock() - t0) * 1e3
+        return replace(plan, timings_ms=timings)
