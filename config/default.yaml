@@ -48,8 +48,15 @@ exploration:
   min_planning_radius: 1.6  # spheres smaller than this are not used [m]
   clearance_weight: 50.0  # w in the edge cost d*(1 + w*s^2)
   clearance_radius: 4.0  # s = max(0, 1 - r/clearance_radius): spheres this large are not penalised [m]
+  min_viewpoint_distance: 3.0  # viewpoints closer than this to the vehicle are not sampled [m]
   reaching_distance: 1.0  # a viewpoint counts as reached within this [m]
   replan_rate: 5.0  # planning iterations per second [Hz]
+  cycle:  # goal keeping and start-up moves
+    done_confirmations: 5  # consecutive DONE answers before exploration is done
+    goal_timeout_base: 20.0  # a goal is dropped after this ... [s]
+    goal_timeout_per_metre: 2.0  # ... plus this per metre of path [s/m]
+    bootstrap_distance: 2.0  # straight move along the heading while the map is empty [m]
+    rejoin_distance: 3.0  # outside free space: fly straight to a usable sphere at most this far [m]
 
 control:
   rate: 50.0  # setpoint rate [Hz]
@@ -68,6 +75,7 @@ control:
   turn_in_place_angle: 1.2  # FFF: with a larger heading error the vehicle stops and turns first [rad]
   carrot_lookahead: 1.5  # carrot distance ahead along the path [m]
   profile_acceleration: 1.0  # deceleration and corner lateral acceleration of the speed profile [m/s^2]
+  corner_cut_distance: 0.4  # corner speed as for an arc starting this far before the waypoint [m]
   max_step: 0.1  # a late tick advances the reference by at most this [s]
   reaching_distance: 1.0  # goal reached within this distance [m]
   reached_speed: 0.2  # ... and below this speed [m/s]
@@ -157,6 +165,12 @@ sim:
     base_load_w: 15.0  # avionics and companion computer [W]
     internal_resistance: 0.012  # per-cell internal resistance [ohm]
     initial_remaining: 1.0  # state of charge at start (fraction)
+  lockstep:  # closed-loop benchmark rates
+    mapping_rate: 5.0  # map updates per second (0: every frame) [Hz]
+    planning_rate: 4.0  # planning iterations per second [Hz]
+    metrics_period: 1.0  # explored area sampled this often [s]
+    volume_period: 10.0  # explored volume sampled this often [s]
+    volume_resolution: 1.0  # grid step of the volume estimate [m]
 
 vio:  # VIO adapter process (vio_adapters/)
   openvins:  # OpenVINS topics via zenoh-bridge-ros2dds or a bag
@@ -194,3 +208,40 @@ commands:  # ground-station commands (zenoh queryables monospheres/<vehicle_id>/
   allowed_commands: [start, pause, resume, return_home, land, abort]  # commands served; others are refused
   allowed_peers: []  # zenoh ids (hex) allowed to command; empty: any peer the zenoh link admits
   handler_timeout: 2.0  # longest wait for the daemon's answer [s]
+
+vehicle:  # autopilot link (monospheres_daemon/vehicle/)
+  backend: px4  # px4 (MAVSDK) | ardupilot (pymavlink)
+  connection_url: udpin://127.0.0.1:14540  # MAVLink connection (MAVSDK URL syntax)
+  connect_timeout: 10.0  # wait this long for a heartbeat [s]
+  ready_timeout: 30.0  # wait this long for a valid local position [s]
+  command_timeout: 10.0  # a command not answered in this time fails [s]
+  takeoff_altitude: 2.5  # takeoff height above home [m]
+  telemetry_rate: 30.0  # requested rate of position and attitude telemetry [Hz]
+  forward_odometry: false  # send the VIO odometry to the autopilot as external vision
+  odometry_max_rate: 50.0  # forwarded odometry is thinned to this [Hz]
+
+daemon:  # the `monospheres run` process (monospheres_daemon/daemon.py)
+  vehicle_id: uav1  # key prefix monospheres/<vehicle_id>/...
+  zenoh_config: ""  # zenoh json5 file (empty: a peer on zenoh_listen / zenoh_connect)
+  zenoh_listen: [tcp/127.0.0.1:7447]  # zenoh listen endpoints (loopback by default)
+  zenoh_connect: []  # zenoh endpoints to connect to
+  autostart: false  # start the mission without a ground-station command (SITL)
+  bounds_lo: [-50.0, -50.0, -1.0]  # exploration box, low corner (world ENU) [m]
+  bounds_hi: [50.0, 50.0, 20.0]  # exploration box, high corner (world ENU) [m]
+  bounds_from_sim_world: false  # take the exploration box from sim.world instead (SITL)
+  seed: 0  # seed of the map and the viewpoint sampling
+  mapping_rate: 10.0  # at most this many map updates per second (newest frame, when the worker is idle) [Hz]
+  home_plan_period: 1.0  # the path home is re-planned this often (battery estimate, return) [s]
+  checkpoint_period: 10.0  # the map worker saves the map this often [s]
+  worker_hang_timeout: 1.0  # a request unanswered this long: hung [s]
+  worker_startup_timeout: 30.0  # a worker not ready after this: down [s]
+  worker_restart_delay: 0.5  # wait this long before a restart [s]
+  command_retry_interval: 1.0  # arm / take-off / land / offboard start retried this often [s]
+  watchdog_stall: 0.3  # control loop silent this long while streaming: emergency hold [s]
+  shutdown_action: hold  # on SIGTERM in flight: autopilot hold or land
+  shutdown_timeout: 5.0  # longest wait per shutdown step [s]
+  telemetry:  # telemetry rates
+    state_rate: 5.0  # mission and vehicle state [Hz]
+    pose_rate: 15.0  # vehicle pose and velocity [Hz]
+    map_rate: 1.0  # map snapshots [Hz]
+    map_max_obstacle_points: 5000  # map telemetry carries at most this many obstacle points (decimated)

@@ -21,32 +21,49 @@ COMMANDS: list[tuple[tuple[str, ...], str, str]] = [
     (("bench", "mapping"), "monospheres_daemon.bench.mapping", "time the sphere-map update on a synthetic flight"),
     (("bench", "planning"), "monospheres_daemon.bench.planning", "time exploration planning on a synthetic maze map"),
     (("sim", "render"), "monospheres_daemon.commands.sim_render", "draw a simulated world (top-down and oblique)"),
+    (("bench", "explore"), "monospheres_daemon.bench.explore", "one lockstep exploration run with report"),
     (("bench", "sim"), "monospheres_daemon.bench.sim", "simulator speed: simulated seconds per wall-clock second"),
     (("sitl",), "monospheres_daemon.commands.sitl", "run the PX4-like SITL vehicle (MAVLink on 127.0.0.1)"),
+    (("run",), "monospheres_daemon.commands.run", "run the autonomy daemon"),
+    (("vio", "sim"), "vio_adapters.sim", "simulated VIO from a SITL vehicle's true pose"),
+    (("sim",), "monospheres_daemon.commands.sim",
+     "closed-loop exploration in SITL: SITL vehicle + simulated VIO + daemon, then a report"),
+    (("bench", "daemon"), "monospheres_daemon.bench.daemon",
+     "SITL exploration: setpoint period, VIO-to-map latency, memory and CPU of the daemon"),
 ]
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
+    """The parser; only the modules of the command named in ``argv`` are imported (all when ``None``)."""
+    words_given = [a for a in (sys.argv[1:] if argv is None else argv) if not a.startswith("-")]
     parser = argparse.ArgumentParser(prog="monospheres", description=__doc__.splitlines()[0])
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     top = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    # A word that is a command by itself ("sim") may also lead a group ("sim render"): its subcommands are optional.
+    standalone = {words[0]: help_text for words, _, help_text in COMMANDS if len(words) == 1}
+    firsts: dict[str, argparse.ArgumentParser] = {}
     groups: dict[str, argparse._SubParsersAction] = {}
     for words, module_name, help_text in COMMANDS:
-        module = importlib.import_module(module_name)
+        if words[0] not in firsts:
+            first_help = standalone.get(words[0], f"{words[0]} commands")
+            firsts[words[0]] = top.add_parser(words[0], help=first_help, description=first_help)
         if len(words) == 1:
-            sub = top.add_parser(words[0], help=help_text, description=help_text)
+            sub = firsts[words[0]]
         else:
             if words[0] not in groups:
-                group_parser = top.add_parser(words[0], help=f"{words[0]} commands")
-                groups[words[0]] = group_parser.add_subparsers(dest="subcommand", required=True, metavar="SUBCOMMAND")
+                groups[words[0]] = firsts[words[0]].add_subparsers(
+                    dest="subcommand", required=words[0] not in standalone, metavar="SUBCOMMAND"
+                )
             sub = groups[words[0]].add_parser(words[1], help=help_text, description=help_text)
-        module.add_arguments(sub)
-        sub.set_defaults(_run=module.run)
+        if tuple(words_given[: len(words)]) == words:
+            module = importlib.import_module(module_name)
+            module.add_arguments(sub)
+            sub.set_defaults(_run=module.run)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    args = build_parser(argv).parse_args(argv)
     logging.basicConfig(
         level=logging.DEBUG if args.verbose else logging.INFO,
         format="%(asctime)s %(levelname)s %(name)s: %(message)s",

@@ -14,11 +14,15 @@ from typing import Any
 
 import yaml
 
-from monospheres_daemon.control.options import ControlOptions
+from monospheres_daemon.control.options import ControlOptions, MissionOptions
+from monospheres_daemon.daemon_options import DaemonOptions
 from monospheres_daemon.exploration.options import ExplorationOptions
+from monospheres_daemon.ground_station_commands import CommandOptions
 from monospheres_daemon.mapping.options import MappingOptions
 from monospheres_daemon.options import ConfigError, merge_overrides, parse_options
 from monospheres_daemon.sim.options import SimOptions
+from monospheres_daemon.vehicle.options import VehicleOptions
+from vio_adapters.options import VioAdapterOptions
 
 #: The repository's config directory (shipped next to the package).
 CONFIG_DIR = Path(__file__).resolve().parent.parent / "config"
@@ -32,7 +36,12 @@ class Settings:
     mapping: MappingOptions
     exploration: ExplorationOptions
     control: ControlOptions
+    mission: MissionOptions
     sim: SimOptions
+    vio: VioAdapterOptions
+    commands: CommandOptions
+    vehicle: VehicleOptions
+    daemon: DaemonOptions
 
 
 def read_yaml(path: Path) -> dict[str, Any]:

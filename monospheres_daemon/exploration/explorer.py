@@ -132,7 +132,7 @@ class Explorer:
                 continue
             t = clock()
             candidates = sample_viewpoints(cache.graph, search, cache.frontiers, cache.frontier_tree, anchors,
-                                           self.options, self.bounds, blocking, self._rng, region)
+                                           self.options, self.bounds, blocking, self._rng, region, p)
             timings["sampling"] = timings.get("sampling", 0.0) + (clock() - t) * 1e3
             plan = self._best(cache, search, candidates, local, timings)
             if plan is not None:

@@ -8,6 +8,20 @@ from monospheres_daemon.options import option
 
 
 @dataclass(frozen=True)
+class PlanningCycleOptions:
+    """Goal keeping and start-up behaviour of the planning cycle."""
+
+    done_confirmations: int = option(5, lo=1, hi=1000, doc="consecutive DONE answers before exploration is done")
+    goal_timeout_base: float = option(20.0, lo=1.0, hi=3600.0, unit="s", doc="a goal is dropped after this ...")
+    goal_timeout_per_metre: float = option(2.0, lo=0.0, hi=100.0, unit="s/m", doc="... plus this per metre of path")
+    bootstrap_distance: float = option(2.0, lo=0.0, hi=20.0, unit="m",
+                                       doc="straight move along the heading while the map is empty")
+    rejoin_distance: float = option(3.0, lo=0.0, hi=20.0, unit="m",
+                                    doc="outside free space: fly straight to a usable sphere at most this far")
+
+
+
+@dataclass(frozen=True)
 class ExplorationOptions:
     """Viewpoint sampling, next-best-view selection, blocking and sphere-graph planning."""
 
@@ -29,5 +43,8 @@ class ExplorationOptions:
     clearance_weight: float = option(50.0, lo=0.0, hi=10_000.0, doc="w in the edge cost d*(1 + w*s^2)")
     clearance_radius: float = option(4.0, lo=0.1, hi=100.0, unit="m",
                                      doc="s = max(0, 1 - r/clearance_radius): spheres this large are not penalised")
+    min_viewpoint_distance: float = option(3.0, lo=0.0, hi=100.0, unit="m",
+                                           doc="viewpoints closer than this to the vehicle are not sampled")
     reaching_distance: float = option(1.0, lo=0.05, hi=20.0, unit="m", doc="a viewpoint counts as reached within this")
     replan_rate: float = option(5.0, lo=0.1, hi=100.0, unit="Hz", doc="planning iterations per second")
+    cycle: PlanningCycleOptions = option(PlanningCycleOptions(), doc="goal keeping and start-up moves")

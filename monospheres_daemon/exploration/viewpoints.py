@@ -5,8 +5,8 @@ inside their free balls (the vehicle fits there), and biased towards frontiers: 
 frontier (the *anchor*), one of the reachable spheres whose free ball comes within
 ``frontier_visibility_distance`` of it, a uniform position in that free ball, and the heading that
 faces the anchor. A candidate is valid if it lies in the exploration bounds, outside the blocked
-regions, and sees at least ``min_frontiers_per_viewpoint`` frontiers: within
-``frontier_visibility_distance`` and inside the horizontal (``viewpoint_fov``) and vertical
+regions, at least ``min_viewpoint_distance`` from the vehicle, and sees at least
+``min_frontiers_per_viewpoint`` frontiers: within ``frontier_visibility_distance`` and inside the horizontal (``viewpoint_fov``) and vertical
 (``viewpoint_vertical_fov``) field of view about its heading. Visibility ignores occlusion.
 """
 
@@ -97,10 +97,13 @@ def sample_viewpoints(
     blocking: ViewpointBlocking | None,
     rng: np.random.Generator,
     region: tuple[FloatArray, float] | None = None,
+    vehicle: FloatArray | None = None,
 ) -> ViewpointCandidates:
     """Sample ``options.viewpoint_samples`` candidates around the frontiers ``anchors`` (indices) and keep the valid.
 
-    ``region`` = (centre, radius) additionally keeps only candidates within ``radius`` (m) of ``centre``.
+    ``region`` = (centre, radius) additionally keeps only candidates within ``radius`` (m) of ``centre``;
+    candidates closer than ``min_viewpoint_distance`` to ``vehicle`` are dropped (reaching them would
+    give no translation, hence no parallax).
     """
     reachable = search.reachable
     if len(reachable) == 0 or len(anchors) == 0:
@@ -131,6 +134,8 @@ def sample_viewpoints(
     keep = bounds.contains(positions)
     if region is not None:
         keep &= np.linalg.norm(positions - np.asarray(region[0]), axis=1) <= region[1]
+    if vehicle is not None:
+        keep &= np.linalg.norm(positions - np.asarray(vehicle), axis=1) >= options.min_viewpoint_distance
     if blocking is not None:
         keep[keep] = ~blocking.blocked(positions[keep], headings[keep])
     positions, headings, spheres = positions[keep], headings[keep], reachable[local[keep]]

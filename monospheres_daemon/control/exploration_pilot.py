@@ -1,0 +1,131 @@
+"""The exploration pilot: follows planned paths with the tracker and stops for live obstacles.
+
+It joins the planner's decisions (paths to viewpoints, home paths) to the 50 Hz setpoint stream and
+applies the two safety checks that run at the rate of VIO frames: the predicted trajectory for the
+next ``safety_horizon`` seconds against the newest tracked points (a hit brakes to a standstill and
+asks for a replan) and against the exploration bounding box (geofence). After a stop, only a path
+planned after the stop whose first metres are clear of the live points is accepted.
+
+Pure: time is passed in; the daemon and the lockstep loop drive the same pilot.
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass
+
+import numpy as np
+
+from monospheres_daemon.control.collision_check import CollisionVerdict, check_trajectory
+from monospheres_daemon.control.geofence import GeofenceVerdict, check_geofence
+from monospheres_daemon.control.options import ControlOptions
+from monospheres_daemon.control.polyline import Polyline
+from monospheres_daemon.control.setpoint import Setpoint
+from monospheres_daemon.control.trajectory_tracker import TrajectoryTracker
+from monospheres_daemon.geometry import Box, FloatArray
+
+
+class PilotState(enum.Enum):
+    IDLE = "idle"  # no path: holding
+    FOLLOWING = "following"  # tracking a path
+    STOPPED = "stopped"  # collision or geofence stop: braking and waiting for a new path
+
+
+@dataclass(frozen=True)
+class SafetyVerdict:
+    """The result of one safety check (at a VIO frame)."""
+
+    collision: CollisionVerdict
+    geofence: GeofenceVerdict | None
+    stopped: bool
+
+    @property
+    def reason(self) -> str:
+        if self.collision.hit:
+            return (f"live point {self.collision.closest_distance:.2f} m from the trajectory "
+                    f"in {self.collision.time_to_hit_s:.1f} s")
+        if self.geofence is not None and self.geofence.breach:
+            return f"trajectory leaves the exploration box in {self.geofence.time_to_breach_s:.1f} s"
+        return ""
+
+
+class ExplorationPilot:
+    """Tracker plus safety stops, world ENU, time in seconds."""
+
+    def __init__(self, options: ControlOptions, bounds: Box | None) -> None:
+        self.options = options
+        self.bounds = bounds
+        self.tracker = TrajectoryTracker(options)
+        self.state = PilotState.IDLE
+        self.stopped_at = -np.inf
+        self.stops = 0
+        self.refused_paths = 0
+        self._live_points = np.zeros((0, 3))
+
+    def reset(self, position: FloatArray, velocity: FloatArray | None, yaw: float) -> None:
+        """Start from the vehicle's state with no path (hold)."""
+        self.tracker.reset(position, velocity, yaw)
+        self.state = PilotState.IDLE
+
+    def follow(self, waypoints: FloatArray, goal_heading: float | None, planned_at: float) -> bool:
+        """Follow a new path planned at ``planned_at`` (s); returns whether it was accepted.
+
+        While stopped, a path planned before the stop, or one whose first metres pass a live point,
+        is refused (the caller should drop that goal and plan another).
+        """
+        if self.state == PilotState.STOPPED and (planned_at <= self.stopped_at or not self._path_clear(waypoints)):
+            self.refused_paths += 1
+            return False
+        try:
+            self.tracker.set_path(waypoints, goal_heading)
+        except ValueError:
+            self.refused_paths += 1
+            return False
+        self.state = PilotState.FOLLOWING
+        return True
+
+    def hold(self) -> None:
+        """Drop the path and brake to a hold."""
+        self.tracker.clear()
+        if self.state == PilotState.FOLLOWING:
+            self.state = PilotState.IDLE
+
+    def check(self, live_points: FloatArray, now: float) -> SafetyVerdict:
+        """Check the predicted trajectory against the newest tracked points ``(N, 3)`` and the bounds."""
+        pts = np.asarray(live_points, dtype=np.float64).reshape(-1, 3)
+        self._live_points = pts
+        o = self.options
+        predicted = self.tracker.preview(o.safety_horizon, o.prediction_step)
+        collision = check_trajectory(predicted, pts, o.safety_distance, o.prediction_step)
+        fence = None
+        if self.bounds is not None:
+            fence = check_geofence(predicted, self.bounds, o.geofence_margin, o.prediction_step)
+        hit = collision.hit or (fence is not None and fence.breach)
+        if hit and self.state == PilotState.FOLLOWING:
+            self.state = PilotState.STOPPED
+            self.stopped_at = now
+            self.stops += 1
+            self.tracker.clear()
+        return SafetyVerdict(collision, fence, hit)
+
+    def step(self, now: float) -> Setpoint:
+        """The setpoint for ``now`` (braking when stopped or idle)."""
+        return self.tracker.step(now)
+
+    @property
+    def reached(self) -> bool:
+        return self.state == PilotState.FOLLOWING and self.tracker.reached
+
+    def _path_clear(self, waypoints: FloatArray) -> bool:
+        pts = self._live_points
+        if len(pts) == 0:
+            return True
+        try:
+            line = Polyline(waypoints)
+        except ValueError:
+            return False
+        o = self.options
+        reach = min(line.length, o.max_speed * o.safety_horizon)
+        s = np.linspace(0.0, reach, max(int(reach / 0.25), 1) + 1)
+        samples = np.stack([line.point_at(float(x)) for x in s])
+        return not check_trajectory(samples, pts, o.safety_distance, o.prediction_step).hit

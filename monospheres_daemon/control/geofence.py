@@ -1,0 +1,41 @@
+"""Geofence: the predicted trajectory must stay inside the exploration box shrunk by a margin (world ENU)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from monospheres_daemon.geometry import Box, FloatArray
+
+
+@dataclass(frozen=True)
+class GeofenceVerdict:
+    """Outcome of :func:`check_geofence`.
+
+    ``breach`` when some sample leaves the shrunk box; ``time_to_breach_s`` / ``sample_index`` name the
+    first such sample (``inf`` / -1 otherwise). ``max_violation`` (m) is the farthest any sample lies
+    outside the shrunk box (<= 0 when all are inside: minus the smallest inner clearance).
+    Non-finite samples count as breaches.
+    """
+
+    breach: bool
+    time_to_breach_s: float
+    sample_index: int
+    max_violation: float
+
+
+def check_geofence(predicted: FloatArray, box: Box, margin: float, sample_dt: float) -> GeofenceVerdict:
+    """Check positions ``predicted`` ``(T, 3)`` (sample k at ``k * sample_dt`` s); one position is ``(3,)``."""
+    traj = np.asarray(predicted, dtype=np.float64).reshape(-1, 3)
+    if len(traj) == 0:
+        return GeofenceVerdict(False, np.inf, -1, -np.inf)
+    lo, hi = box.lo + margin, box.hi - margin
+    with np.errstate(invalid="ignore"):
+        violation = np.maximum(lo - traj, traj - hi).max(axis=1)
+    violation = np.where(np.isfinite(violation), violation, np.inf)
+    outside = np.flatnonzero(violation > 0.0)
+    if len(outside) == 0:
+        return GeofenceVerdict(False, np.inf, -1, float(violation.max()))
+    first = int(outside[0])
+    return GeofenceVerdict(True, first * sample_dt, first, float(violation.max()))

@@ -1,0 +1,123 @@
+"""The planning cycle: what the planner does at every planning tick, around one :class:`Explorer`.
+
+The explorer picks a goal viewpoint (next-best view); the cycle keeps that goal until it is reached,
+times out or becomes unreachable, and re-plans the path to it on every tick so the path follows the
+map as it changes. A reached viewpoint is handed to the explorer's blocking. Exploration counts as
+done only after several consecutive DONE answers (viewpoint sampling is random). When the vehicle is
+in no usable sphere (at start, before the map exists, or after the spheres around it shrank) the
+cycle proposes a short straight move: forward along the current heading while the map is empty (a
+monocular camera needs translation to measure any depth), else to the nearest usable sphere.
+
+Pure: time is passed in; the same cycle runs in the exploration worker and in the lockstep loop.
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass
+
+import numpy as np
+
+from monospheres_daemon.exploration.explorer import ExplorationPlan, Explorer, PlanStatus
+from monospheres_daemon.exploration.options import PlanningCycleOptions
+from monospheres_daemon.exploration.sphere_graph_planner import PlannedPath
+from monospheres_daemon.exploration.viewpoint_blocking import Viewpoint
+from monospheres_daemon.geometry import FloatArray
+from monospheres_daemon.mapping.snapshot import MapSnapshot
+
+
+class CycleStatus(enum.Enum):
+    FOLLOW = "follow"  # follow ``path`` (to ``viewpoint`` if set)
+    DONE = "done"  # exploration finished (confirmed)
+    HOLD = "hold"  # nothing to follow this tick
+
+
+@dataclass(frozen=True)
+class CycleDecision:
+    """What the controller should do after one planning tick at ``stamp`` (s)."""
+
+    status: CycleStatus
+    stamp: float
+    path: PlannedPath | None = None
+    viewpoint: Viewpoint | None = None
+    new_goal: bool = False
+    reached: Viewpoint | None = None
+    plan: ExplorationPlan | None = None
+    reason: str = ""
+
+
+class PlanningCycle:
+    """Keeps the current goal of an :class:`Explorer` and re-plans the path to it every tick."""
+
+    def __init__(self, explorer: Explorer, options: PlanningCycleOptions) -> None:
+        self.explorer = explorer
+        self.options = options
+        self.goal: Viewpoint | None = None
+        self._goal_deadline = 0.0
+        self._done_count = 0
+
+    def abandon_goal(self, block: bool = True) -> None:
+        """Drop the current goal (for example after a collision stop on its path), blocking it if asked."""
+        if self.goal is not None and block:
+            self.explorer.mark_reached(self.goal)
+        self.goal = None
+
+    def step(self, snapshot: MapSnapshot, position: FloatArray, yaw: float, now: float) -> CycleDecision:
+        """One planning tick for the vehicle at ``position`` ``(3,)`` (m) with ``yaw`` (rad)."""
+        p = np.asarray(position, dtype=np.float64).reshape(3)
+        if not (np.isfinite(p).all() and np.isfinite(yaw)):
+            return CycleDecision(CycleStatus.HOLD, now, reason="vehicle pose is not finite")
+        reached = self._check_reached(p, now)
+        if self.goal is not None:
+            path = self.explorer.plan_home(snapshot, p, self.goal.position)
+            if path is not None:
+                return CycleDecision(CycleStatus.FOLLOW, now, path, self.goal, reached=reached)
+            self.abandon_goal(block=True)
+        plan = self.explorer.plan(snapshot, p, yaw, now)
+        if plan.status == PlanStatus.GOAL and plan.viewpoint is not None and plan.path is not None:
+            self._done_count = 0
+            self.goal = plan.viewpoint
+            self._goal_deadline = now + self.options.goal_timeout_base + self.options.goal_timeout_per_metre * (
+                plan.path.length
+            )
+            return CycleDecision(CycleStatus.FOLLOW, now, plan.path, plan.viewpoint, True, reached, plan)
+        if plan.status == PlanStatus.DONE:
+            self._done_count += 1
+            if self._done_count >= self.options.done_confirmations:
+                return CycleDecision(CycleStatus.DONE, now, reached=reached, plan=plan, reason=plan.reason)
+            return CycleDecision(CycleStatus.HOLD, now, reached=reached, plan=plan, reason=plan.reason)
+        move = self._escape(snapshot, p, yaw)
+        if move is not None:
+            return CycleDecision(CycleStatus.FOLLOW, now, move, reached=reached, plan=plan, reason=plan.reason)
+        return CycleDecision(CycleStatus.HOLD, now, reached=reached, plan=plan, reason=plan.reason)
+
+    def _check_reached(self, p: FloatArray, now: float) -> Viewpoint | None:
+        goal = self.goal
+        if goal is None:
+            return None
+        if np.linalg.norm(goal.position - p) <= self.explorer.options.reaching_distance:
+            self.explorer.mark_reached(goal)
+            self.goal = None
+            return goal
+        if now > self._goal_deadline:
+            self.abandon_goal(block=True)
+        return None
+
+    def _escape(self, snapshot: MapSnapshot, p: FloatArray, yaw: float) -> PlannedPath | None:
+        """A straight move into free space when the vehicle is in no usable sphere."""
+        radii = snapshot.sphere_radii
+        usable = radii - self.explorer.vehicle_radius >= self.explorer.options.min_planning_radius * 0.5
+        if not usable.any():
+            d = self.options.bootstrap_distance
+            if d <= 0.0:
+                return None
+            goal = p + d * np.array([np.cos(yaw), np.sin(yaw), 0.0])
+            return PlannedPath(np.stack([p, goal]), d, d, np.zeros(0, dtype=np.int64))
+        centers = snapshot.sphere_centers[usable]
+        gap = np.linalg.norm(centers - p, axis=1) - (radii[usable] - self.explorer.vehicle_radius)
+        i = int(np.argmin(gap))
+        if gap[i] > self.options.rejoin_distance:
+            return None
+        target = centers[i]
+        length = float(np.linalg.norm(target - p))
+        return PlannedPath(np.stack([p, target]), length, length, np.zeros(0, dtype=np.int64))

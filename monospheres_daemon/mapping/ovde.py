@@ -1,0 +1,109 @@
+"""Open-area virtual-depth estimation (OVDE, Section IV-B of the paper).
+
+Virtual points sit at fixed positions in the camera frame: a ``grid_cols`` x ``grid_rows`` grid of pixels
+over the central ``image_fraction`` of the image, unprojected through the frame's camera model to
+``distance`` metres along each ray. A virtual point x is treated as measured free-space depth when
+
+* it is in the field of view now and from at least ``min_poses_visible`` buffered earlier poses;
+* some two of those poses (the current one included) see it with a parallax angle
+  ``beta >= max(min_parallax, sqrt(2) * distance * sigma_theta / gamma)``, where
+  ``sigma_theta = bearing_noise / fx`` (rad): two rays with bearing noise sigma_theta meeting at angle
+  beta locate a point at range d with depth std ``sigma_d ~= sqrt(2) * d * sigma_theta / beta``, and
+  the map accepts SLAM points only with ``sigma_d < gamma``;
+* no tracked point (of any quality) lies within ``obstacle_cone_angle`` of its viewing ray;
+* its pixel lies outside the Delaunay triangulation of the real points (those give better depth).
+
+Pure rotation adds no free space: all buffered poses share one position, so there is no parallax.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from monospheres_daemon.geometry import CameraModel, FloatArray, RigidTransform
+from monospheres_daemon.mapping.depth_mesh import DepthMesh
+from monospheres_daemon.mapping.options import OvdeOptions
+
+
+def _rotation_angle(a: FloatArray, b: FloatArray) -> float:
+    return float(np.arccos(np.clip((np.trace(a.T @ b) - 1.0) / 2.0, -1.0, 1.0)))
+
+
+class VirtualDepth:
+    """The OVDE pose buffer and virtual-point test."""
+
+    def __init__(self, options: OvdeOptions, gamma: float) -> None:
+        self.options = options
+        self.gamma = gamma
+        #: Earlier camera poses (world <- camera), oldest first.
+        self.poses: list[RigidTransform] = []
+
+    def grid_points(self, camera: CameraModel) -> FloatArray:
+        """``(V, 3)`` virtual points in the camera frame (m)."""
+        o = self.options
+        f = o.image_fraction
+        u = np.linspace((1 - f) / 2, (1 + f) / 2, o.grid_cols) * (camera.width - 1)
+        v = np.linspace((1 - f) / 2, (1 + f) / 2, o.grid_rows) * (camera.height - 1)
+        uu, vv = np.meshgrid(u, v)
+        rays = camera.unproject(np.stack([uu.ravel(), vv.ravel()], axis=1))
+        return rays * o.distance
+
+    def required_parallax(self, camera: CameraModel) -> float:
+        """Smallest parallax angle (rad) accepted between two poses."""
+        o = self.options
+        needed = np.sqrt(2.0) * o.distance * (o.bearing_noise / camera.fx) / max(self.gamma, 1e-9)
+        return float(max(o.min_parallax, needed))
+
+    def virtual_points(
+        self,
+        T_world_cam: RigidTransform,
+        camera: CameraModel,
+        tracked_cam: FloatArray,
+        real_mesh: DepthMesh | None,
+    ) -> FloatArray:
+        """Virtual points (camera frame, ``(V', 3)``) that pass the test for the current pose.
+
+        ``tracked_cam`` are all tracked points of the frame in the camera frame, whatever their quality.
+        """
+        o = self.options
+        if not o.enabled or len(self.poses) < o.min_poses_visible:
+            return np.zeros((0, 3))
+        x_cam = self.grid_points(camera)
+        keep = camera.in_fov(x_cam)
+        if len(tracked_cam):
+            t = tracked_cam / np.linalg.norm(tracked_cam, axis=1, keepdims=True)
+            rays = x_cam / np.linalg.norm(x_cam, axis=1, keepdims=True)
+            keep &= (rays @ t.T).max(axis=1) < np.cos(o.obstacle_cone_angle)
+        if real_mesh is not None and keep.any():
+            uv, _ = camera.project(x_cam)
+            keep &= real_mesh.triangulation.find_simplex(uv) < 0
+        if not keep.any():
+            return np.zeros((0, 3))
+        x_cam = x_cam[keep]
+        x_world = T_world_cam.apply(x_cam)
+        rot = np.array([p.rotation for p in self.poses])  # (K, 3, 3) world <- camera
+        pos = np.array([p.translation for p in self.poses])
+        x_earlier = np.einsum("kji,vkj->vki", rot, x_world[:, None, :] - pos[None, :, :])  # (V, K, 3) cameras
+        visible = camera.in_fov(x_earlier.reshape(-1, 3)).reshape(len(x_cam), len(self.poses))
+        enough = visible.sum(axis=1) >= o.min_poses_visible
+        centres = np.vstack([T_world_cam.translation[None, :], pos])
+        seen = np.hstack([np.ones((len(x_cam), 1), dtype=bool), visible])  # (V, K+1), current pose first
+        d = centres[None, :, :] - x_world[:, None, :]
+        d /= np.linalg.norm(d, axis=2, keepdims=True)
+        cos = np.einsum("vai,vbi->vab", d, d)
+        both = seen[:, :, None] & seen[:, None, :]
+        min_cos = np.where(both, cos, 1.0).min(axis=(1, 2))
+        parallax = np.arccos(np.clip(min_cos, -1.0, 1.0))
+        return x_cam[enough & (parallax >= self.required_parallax(camera))]
+
+    def observe(self, T_world_cam: RigidTransform) -> None:
+        """Buffer the pose if it moved or turned enough since the last buffered one."""
+        o = self.options
+        if self.poses:
+            last = self.poses[-1]
+            moved = np.linalg.norm(T_world_cam.translation - last.translation) >= o.new_pose_distance
+            turned = _rotation_angle(last.rotation, T_world_cam.rotation) >= o.new_pose_angle
+            if not (moved or turned):
+                return
+        self.poses.append(T_world_cam)
+        del self.poses[: -o.pose_buffer]

@@ -1,0 +1,143 @@
+import numpy as np
+
+from monospheres_daemon.geometry import RigidTransform
+from monospheres_daemon.sim.dynamics import MulticopterState
+from monospheres_daemon.sim.options import CameraOptions, SensorOptions, camera_model
+from monospheres_daemon.sim.sensor import SparseVioSensor, camera_mount
+from monospheres_daemon.sim.world import world_from_spec
+
+CAMERA = camera_model(CameraOptions())
+MOUNT = camera_mount()
+
+
+def _world(primitives: list[dict], hi_z: float = 10.0):
+    return world_from_spec(
+        {
+            "name": "t",
+            "bounds": {"lo": [-30.0, -30.0, 0.0], "hi": [30.0, 30.0, hi_z]},
+            "start": {"position": [0.0, 0.0, 2.0], "yaw": 0.0},
+            "primitives": primitives,
+        },
+        "test",
+    )
+
+
+def _walls(near_texture: float = 1.0, far_texture: float = 1.0, far_height: float = 9.0):
+    return _world(
+        [
+            {"type": "box", "base": [6.0, 0.0, 0.0], "size": [0.5, 40.0, 2.0], "texture": near_texture},
+            {"type": "box", "base": [20.0, 0.0, 0.0], "size": [0.5, 40.0, far_height], "texture": far_texture},
+        ]
+    )
+
+
+def _cam(position, yaw: float = 0.0) -> RigidTransform:
+    return RigidTransform.from_yaw(yaw, np.asarray(position, dtype=float)) @ MOUNT
+
+
+def _strafe(sensor: SparseVioSensor, seconds: float = 4.0, speed: float = 1.0, z: float = 4.0, rate: float = 20.0):
+    frames = []
+    for k in range(int(seconds * rate)):
+        t = k / rate
+        frames.append(sensor.observe(_cam([0.0, -2.0 + speed * t, z]), t))
+    return frames
+
+
+def test_textureless_world_gives_no_points():
+    sensor = SparseVioSensor(_walls(0.0, 0.0), CAMERA, SensorOptions(), seed=0)
+    assert len(sensor.landmarks) == 0
+    assert all(len(f) == 0 for f in _strafe(sensor))
+
+
+def test_landmarks_only_on_textured_faces():
+    w = _walls(0.0, 1.0)
+    sensor = SparseVioSensor(w, CAMERA, SensorOptions(), seed=0)
+    assert len(sensor.landmarks) > 100
+    assert (np.abs(sensor.landmarks[:, 0] - 20.0) < 0.26).all()  # all on the far, textured wall
+
+
+def test_occluded_points_are_not_reported():
+    def fly(z: float) -> np.ndarray:
+        sensor = SparseVioSensor(_walls(0.0, 1.0, far_height=2.0), CAMERA, SensorOptions(), seed=0)
+        frames = _strafe(sensor, z=z)
+        return np.concatenate([f.positions for f in frames])
+
+    assert len(fly(1.0)) == 0  # the textureless near wall hides the far one completely
+    seen = fly(2.5)
+    assert len(seen) > 100
+    # Over the near wall's top (2 m at x = 5.75) the line of sight from 2.5 m reaches x = 19.75 above 0.78 m.
+    assert seen[:, 2].min() > 0.6 and seen[:, 2].min() < 1.2
+
+
+def test_no_depth_before_parallax_and_pure_rotation_gives_none():
+    sensor = SparseVioSensor(_walls(), CAMERA, SensorOptions(), seed=0)
+    still = [sensor.observe(_cam([0.0, 0.0, 4.0]), k / 20) for k in range(40)]
+    assert all(len(f) == 0 for f in still)
+    turning = [sensor.observe(_cam([0.0, 0.0, 4.0], yaw=0.4 * np.sin(k / 10)), 2.0 + k / 20) for k in range(60)]
+    assert all(len(f) == 0 for f in turning)
+    moving = _strafe(SparseVioSensor(_walls(), CAMERA, SensorOptions(), seed=0))
+    counts = [len(f) for f in moving]
+    assert counts[0] == 0 and max(counts) > 50
+
+
+def test_depth_error_grows_with_distance():
+    frames = _strafe(SparseVioSensor(_walls(), CAMERA, SensorOptions(), seed=2), seconds=6.0)
+    f = frames[-1]
+    on_near_wall = f.positions[:, 0] < 13.0
+    err = np.where(on_near_wall, np.abs(f.positions[:, 0] - 5.75), np.abs(f.positions[:, 0] - 19.75))
+    dist = np.linalg.norm(f.positions - f.T_world_cam.translation, axis=1)
+    close, far = dist < 10.0, dist > 18.0
+    assert close.sum() > 5 and far.sum() > 20
+    assert err[far].mean() > 3.0 * err[close].mean()
+    assert np.median(f.quality[far]) > 3.0 * np.median(f.quality[close])
+
+
+def test_estimates_refine_as_parallax_grows():
+    frames = _strafe(SparseVioSensor(_walls(), CAMERA, SensorOptions(), seed=1), seconds=6.0)
+    history: dict[int, list[float]] = {}
+    for f in frames:
+        for i, q in zip(f.ids.tolist(), f.quality.tolist(), strict=True):
+            history.setdefault(i, []).append(q)
+    long_tracks = [q for q in history.values() if len(q) > 10]
+    assert long_tracks
+    for q in long_tracks:
+        assert q[-1] < q[0]
+
+
+def test_same_seed_same_frames_and_cap():
+    opts = SensorOptions(max_tracked=40)
+    a = _strafe(SparseVioSensor(_walls(), CAMERA, opts, seed=5))
+    b = _strafe(SparseVioSensor(_walls(), CAMERA, opts, seed=5))
+    c = _strafe(SparseVioSensor(_walls(), CAMERA, opts, seed=6))
+    for fa, fb in zip(a, b, strict=True):
+        np.testing.assert_array_equal(fa.ids, fb.ids)
+        np.testing.assert_array_equal(fa.positions, fb.positions)
+    assert max(len(f) for f in a) <= 40
+    assert not np.array_equal(a[-1].positions, c[-1].positions)
+
+
+def test_tracking_loss_empties_frames_and_restarts_tracks():
+    opts = SensorOptions(tracking_loss_rate=1.0, tracking_loss_duration=0.3)
+    sensor = SparseVioSensor(_walls(), CAMERA, opts, seed=0)
+    frames = _strafe(sensor, seconds=8.0)
+    assert sensor.frames_lost >= 1
+    assert any(len(f) == 0 for f in frames[20:])
+    assert max(len(f) for f in frames) > 0
+
+
+def test_drift_applies_to_odometry_and_frames_alike():
+    opts = SensorOptions(drift_position=0.2, drift_yaw=0.02)
+    sensor = SparseVioSensor(_walls(), CAMERA, opts, seed=0)
+    frames = _strafe(sensor, seconds=3.0)
+    last = frames[-1]
+    true_body = RigidTransform.from_yaw(0.0, last.T_world_cam.translation)
+    state = MulticopterState(last.stamp, np.array([0.0, 0.95, 4.0]), np.zeros(3), np.zeros(3), 0.0, 0.0,
+                             np.eye(3), False)
+    odo = sensor.odometry(state)
+    drift = sensor.drift()
+    assert np.linalg.norm(drift.translation) > 0.0
+    np.testing.assert_allclose(odo.T_world_body.translation, drift.apply(state.position))
+    cam_from_odo = odo.T_world_body @ MOUNT
+    expected_cam = drift @ _cam(state.position)
+    np.testing.assert_allclose(cam_from_odo.matrix(), expected_cam.matrix(), atol=1e-12)
+    assert true_body.is_finite()
