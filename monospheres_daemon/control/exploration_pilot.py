@@ -3,8 +3,8 @@
 It joins the planner's decisions (paths to viewpoints, home paths) to the 50 Hz setpoint stream and
 applies the two safety checks that run at the rate of VIO frames: the predicted trajectory for the
 next ``safety_horizon`` seconds against the newest tracked points (a hit brakes to a standstill and
-asks for a replan) and against the exploration bounding box (geofence). After a stop, only a path
-planned after the stop whose first metres are clear of the live points is accepted.
+asks for a replan) and against the exploration bounding box (geofence). A new path is accepted only
+if its first metres are clear of the live points and, after a stop, if it was planned after the stop.
 
 Pure: time is passed in; the daemon and the lockstep loop drive the same pilot.
 """
@@ -70,10 +70,11 @@ class ExplorationPilot:
     def follow(self, waypoints: FloatArray, goal_heading: float | None, planned_at: float) -> bool:
         """Follow a new path planned at ``planned_at`` (s); returns whether it was accepted.
 
-        While stopped, a path planned before the stop, or one whose first metres pass a live point,
+        A path whose first metres pass a live point, or (while stopped) one planned before the stop,
         is refused (the caller should drop that goal and plan another).
         """
-        if self.state == PilotState.STOPPED and (planned_at <= self.stopped_at or not self._path_clear(waypoints)):
+        stale = self.state == PilotState.STOPPED and planned_at <= self.stopped_at
+        if stale or not self._path_clear(waypoints):
             self.refused_paths += 1
             return False
         try:
@@ -125,7 +126,7 @@ class ExplorationPilot:
         except ValueError:
             return False
         o = self.options
-        reach = min(line.length, o.max_speed * o.safety_horizon)
-        s = np.linspace(0.0, reach, max(int(reach / 0.25), 1) + 1)
-        samples = np.stack([line.point_at(float(x)) for x in s])
+        start = line.project(self.tracker.setpoint.position)
+        reach = min(line.length - start, o.max_speed * o.safety_horizon)
+        samples = line.points_at(start + np.linspace(0.0, reach, max(int(reach / 0.25), 1) + 1))
         return not check_trajectory(samples, pts, o.safety_distance, o.prediction_step).hit

@@ -11,6 +11,7 @@ generator and a one-snapshot cache; time comes from the injected clock and is us
 from __future__ import annotations
 
 import enum
+import itertools
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
@@ -127,12 +128,14 @@ class Explorer:
         stages = [(np.flatnonzero(near), (p, self.options.local_radius), True),
                   (np.arange(len(cache.frontiers)), None, False)]
         blocking = self._blocking if self.options.blocking_enabled else None
-        for anchors, region, local in stages:
+        # viewpoints at least min_viewpoint_distance away first (reaching them gives parallax); in tight
+        # spaces where none is valid, also the nearer ones
+        for (anchors, region, local), vehicle in itertools.product(stages, (p, None)):
             if len(anchors) == 0:
                 continue
             t = clock()
             candidates = sample_viewpoints(cache.graph, search, cache.frontiers, cache.frontier_tree, anchors,
-                                           self.options, self.bounds, blocking, self._rng, region, p)
+                                           self.options, self.bounds, blocking, self._rng, region, vehicle)
             timings["sampling"] = timings.get("sampling", 0.0) + (clock() - t) * 1e3
             plan = self._best(cache, search, candidates, local, timings)
             if plan is not None:

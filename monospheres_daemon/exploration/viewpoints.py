@@ -6,8 +6,9 @@ frontier (the *anchor*), one of the reachable spheres whose free ball comes with
 ``frontier_visibility_distance`` of it, a uniform position in that free ball, and the heading that
 faces the anchor. A candidate is valid if it lies in the exploration bounds, outside the blocked
 regions, at least ``min_viewpoint_distance`` from the vehicle, and sees at least
-``min_frontiers_per_viewpoint`` frontiers: within ``frontier_visibility_distance`` and inside the horizontal (``viewpoint_fov``) and vertical
-(``viewpoint_vertical_fov``) field of view about its heading. Visibility ignores occlusion.
+``min_frontiers_per_viewpoint`` frontiers: within ``frontier_visibility_distance`` and inside the
+horizontal (``viewpoint_fov``) and vertical (``viewpoint_vertical_fov``) field of view about its
+heading. Visibility ignores occlusion.
 """
 
 from __future__ import annotations

@@ -1,0 +1,66 @@
+import numpy as np
+
+from monospheres_daemon.control.exploration_pilot import ExplorationPilot, PilotState
+from monospheres_daemon.control.options import ControlOptions
+from monospheres_daemon.geometry import Box
+
+OPTS = ControlOptions()
+STRAIGHT = np.array([[0.0, 0, 2], [20.0, 0, 2]])
+
+
+def flying_pilot(bounds=None) -> tuple[ExplorationPilot, float]:
+    pilot = ExplorationPilot(OPTS, bounds)
+    pilot.reset(np.array([0.0, 0, 2]), np.zeros(3), 0.0)
+    assert pilot.follow(STRAIGHT, None, planned_at=0.0)
+    t = 0.0
+    for _ in range(150):  # 3 s: cruising along x
+        t += 0.02
+        pilot.step(t)
+    return pilot, t
+
+
+def test_live_point_ahead_stops_and_brakes_before_it():
+    pilot, t = flying_pilot()
+    x0 = pilot.tracker.setpoint.position[0]
+    obstacle = np.array([[x0 + 4.0, 0.0, 2.0]])
+    verdict = pilot.check(obstacle, t)
+    assert verdict.stopped and verdict.collision.hit and "live point" in verdict.reason
+    assert pilot.state == PilotState.STOPPED
+    for _ in range(300):
+        t += 0.02
+        sp = pilot.step(t)
+    assert np.linalg.norm(sp.velocity) < 0.05
+    assert np.linalg.norm(sp.position - obstacle[0]) > OPTS.safety_distance
+
+
+def test_points_off_the_path_do_not_stop():
+    pilot, t = flying_pilot()
+    verdict = pilot.check(np.array([[5.0, 8.0, 2.0], [np.nan, 0, 0]]), t)
+    assert not verdict.stopped and pilot.state == PilotState.FOLLOWING
+
+
+def test_after_a_stop_only_a_newer_clear_path_is_accepted():
+    pilot, t = flying_pilot()
+    x0 = pilot.tracker.setpoint.position[0]
+    blocked = np.array([[x0 + 3.0, 0.0, 2.0]])
+    pilot.check(blocked, t)
+    assert not pilot.follow(STRAIGHT, None, planned_at=t - 1.0)  # planned before the stop
+    assert not pilot.follow(STRAIGHT, None, planned_at=t + 0.5)  # still through the live point
+    detour = np.array([[x0, 0, 2], [x0, 5, 2], [x0 + 6, 5, 2]])
+    assert pilot.follow(detour, None, planned_at=t + 0.5)
+    assert pilot.state == PilotState.FOLLOWING
+    assert pilot.refused_paths == 2
+
+
+def test_geofence_breach_stops():
+    pilot, t = flying_pilot(bounds=Box([-5, -5, 0], [8, 5, 5]))
+    verdict = pilot.check(np.zeros((0, 3)), t)
+    assert verdict.stopped and verdict.geofence.breach and "exploration box" in verdict.reason
+
+
+def test_preview_follows_the_path_ahead():
+    pilot, _ = flying_pilot()
+    pts = pilot.tracker.preview(3.0, 0.1)
+    assert pts.shape == (31, 3)
+    assert (np.diff(pts[:, 0]) >= -1e-9).all() and pts[-1, 0] > pts[0, 0] + 3.0
+    np.testing.assert_allclose(pts[:, 1:], [[0.0, 2.0]] * 31, atol=1e-6)

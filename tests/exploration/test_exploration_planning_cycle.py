@@ -1,0 +1,89 @@
+import numpy as np
+
+from monospheres_daemon.exploration.explorer import Explorer
+from monospheres_daemon.exploration.options import ExplorationOptions, PlanningCycleOptions
+from monospheres_daemon.exploration.planning_cycle import CycleStatus, PlanningCycle
+from monospheres_daemon.geometry import Box
+from monospheres_daemon.mapping.snapshot import MapSnapshot
+from tests.exploration.exploration_maps import corridor, frontier_cluster, snapshot_from_spheres
+
+BOUNDS = Box([-50, -50, -10], [50, 50, 10])
+
+
+def make_cycle(**cycle_kw) -> PlanningCycle:
+    opts = ExplorationOptions(cycle=PlanningCycleOptions(**cycle_kw))
+    return PlanningCycle(Explorer(opts, BOUNDS, vehicle_radius=0.8, seed=1), opts.cycle)
+
+
+def corridor_map(frontier_x: float = 30.0) -> MapSnapshot:
+    c, r = corridor(30.0, radius=3.0)
+    return snapshot_from_spheres(c, r, frontiers=frontier_cluster([frontier_x + 4, 0, 0], 30, 2.0))
+
+
+def test_goal_is_kept_and_its_path_replanned_from_the_new_position():
+    cycle = make_cycle()
+    snap = corridor_map()
+    first = cycle.step(snap, np.array([0.0, 0, 0]), 0.0, now=0.0)
+    assert first.status == CycleStatus.FOLLOW and first.new_goal
+    second = cycle.step(snap, np.array([5.0, 0, 0]), 0.0, now=0.25)
+    assert second.status == CycleStatus.FOLLOW and not second.new_goal
+    np.testing.assert_allclose(second.viewpoint.position, first.viewpoint.position)
+    np.testing.assert_allclose(second.path.waypoints[0], [5.0, 0, 0])
+
+
+def test_reached_goal_is_blocked_and_reported():
+    cycle = make_cycle()
+    snap = corridor_map()
+    goal = cycle.step(snap, np.zeros(3), 0.0, 0.0).viewpoint
+    decision = cycle.step(snap, goal.position + [0.3, 0, 0], 0.0, 1.0)
+    assert decision.reached is not None
+    np.testing.assert_allclose(decision.reached.position, goal.position)
+    assert len(cycle.explorer.blocked_viewpoints) == 1
+
+
+def test_goal_timeout_blocks_the_goal():
+    cycle = make_cycle(goal_timeout_base=5.0, goal_timeout_per_metre=0.0)
+    snap = corridor_map()
+    cycle.step(snap, np.zeros(3), 0.0, 0.0)
+    cycle.step(snap, np.zeros(3), 0.0, 6.0)
+    assert len(cycle.explorer.blocked_viewpoints) == 1
+
+
+def test_done_only_after_consecutive_confirmations():
+    cycle = make_cycle(done_confirmations=3)
+    c, r = corridor(10.0, radius=3.0)
+    snap = snapshot_from_spheres(c, r)  # no frontiers
+    statuses = [cycle.step(snap, np.zeros(3), 0.0, t).status for t in range(3)]
+    assert statuses == [CycleStatus.HOLD, CycleStatus.HOLD, CycleStatus.DONE]
+
+
+def test_empty_map_moves_straight_ahead_to_start_mapping():
+    cycle = make_cycle(bootstrap_distance=2.0)
+    d = cycle.step(MapSnapshot.empty(), np.array([1.0, 2.0, 1.5]), np.pi / 2, 0.0)
+    assert d.status == CycleStatus.FOLLOW and d.viewpoint is None
+    np.testing.assert_allclose(d.path.waypoints[-1], [1.0, 4.0, 1.5], atol=1e-9)
+
+
+def test_outside_free_space_rejoins_nearest_sphere_or_holds_when_too_far():
+    cycle = make_cycle(rejoin_distance=3.0)
+    c, r = corridor(10.0, radius=3.0)
+    snap = snapshot_from_spheres(c, r, frontiers=frontier_cluster([14, 0, 0], 30, 2.0))
+    near = cycle.step(snap, np.array([0.0, 4.0, 0.0]), 0.0, 0.0)  # 1.8 m outside the free ball
+    assert near.status == CycleStatus.FOLLOW
+    np.testing.assert_allclose(near.path.waypoints[-1], [0.0, 0.0, 0.0])
+    far = cycle.step(snap, np.array([0.0, 20.0, 0.0]), 0.0, 0.25)
+    assert far.status == CycleStatus.HOLD
+
+
+def test_non_finite_pose_holds():
+    d = make_cycle().step(corridor_map(), np.array([np.nan, 0, 0]), 0.0, 0.0)
+    assert d.status == CycleStatus.HOLD and "finite" in d.reason
+
+
+def test_viewpoints_too_close_to_the_vehicle_are_not_chosen():
+    cycle = make_cycle()
+    c, r = corridor(30.0, radius=3.0)
+    snap = snapshot_from_spheres(c, r, frontiers=frontier_cluster([3, 0, 0], 40, 1.5))
+    d = cycle.step(snap, np.zeros(3), 0.0, 0.0)
+    assert d.viewpoint is not None
+    assert np.linalg.norm(d.viewpoint.position) >= cycle.explorer.options.min_viewpoint_distance
