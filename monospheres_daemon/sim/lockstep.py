@@ -7,8 +7,9 @@ at ``sim.lockstep.mapping_rate``, planning at ``sim.lockstep.planning_rate``, co
 time, for experiment tables. A run ends at the time limit, at the first ground-truth collision (as in
 the paper) or when exploration is done.
 
-The loop controls on the estimated (VIO) pose and flies the true one; with the default zero drift
-they coincide.
+The autonomy works in the VIO's frame (planning on the estimated pose, setpoints in that frame) and the
+dynamics fly the truth: each setpoint is mapped through the sensor's drift into the true frame, as an
+autopilot fusing the VIO would fly it. With the default zero drift the frames coincide.
 """
 
 from __future__ import annotations
@@ -23,9 +24,11 @@ import numpy as np
 
 from monospheres_daemon.config import Settings
 from monospheres_daemon.control.exploration_pilot import ExplorationPilot, PilotState
+from monospheres_daemon.control.setpoint import Setpoint
 from monospheres_daemon.exploration.explorer import Explorer
 from monospheres_daemon.exploration.planning_cycle import CycleStatus, PlanningCycle
 from monospheres_daemon.exploration.viewpoint_blocking import Viewpoint
+from monospheres_daemon.geometry import RigidTransform
 from monospheres_daemon.mapping.snapshot import MapSnapshot
 from monospheres_daemon.mapping.sphere_map import SphereMap
 from monospheres_daemon.sim.battery import Battery
@@ -188,7 +191,7 @@ class LockstepLoop:
             c0 = self._clock()
             setpoint = self.pilot.step(t)
             self.times.add("control", (self._clock() - c0) * 1e3)
-            state = self.dynamics.step(setpoint, dt)
+            state = self.dynamics.step(_setpoint_in_truth(setpoint, self.sensor.drift()), dt)
             self.battery.step(self.dynamics.thrust_ratio, dt)
             if k % frame_every == 0:
                 frame = self.sensor.observe_state(state)
@@ -206,7 +209,8 @@ class LockstepLoop:
                 snapshot = self.map.snapshot()
             if k % plan_every == 0:
                 c0 = self._clock()
-                decision = self.cycle.step(snapshot, state.position, state.yaw, t)
+                estimate = self.sensor.odometry(state).T_world_body
+                decision = self.cycle.step(snapshot, estimate.translation, estimate.yaw(), t)
                 self.times.add("planning", (self._clock() - c0) * 1e3)
                 self.counters["plans"] += 1
                 if decision.reached is not None:
@@ -251,3 +255,12 @@ class LockstepLoop:
             wall_seconds=self._clock() - wall0, explored_area_m2=area.area, explored_volume_m3=volume,
             collided=collided, stage_times=self.times, counters=dict(self.counters),
         )
+
+
+def _setpoint_in_truth(sp: Setpoint, T_vio_world: RigidTransform) -> Setpoint:
+    """A setpoint given in the VIO's drifted frame, expressed in the true world frame."""
+    if np.allclose(T_vio_world.rotation, np.eye(3)) and not T_vio_world.translation.any():
+        return sp
+    T = T_vio_world.inverse()
+    return Setpoint(T.apply(sp.position), T.rotation @ sp.velocity, T.rotation @ sp.acceleration,
+                    sp.yaw + T.yaw(), sp.yaw_rate)
