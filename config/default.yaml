@@ -219,6 +219,12 @@ vehicle:  # autopilot link (monospheres_daemon/vehicle/)
   telemetry_rate: 30.0  # requested rate of position and attitude telemetry [Hz]
   forward_odometry: false  # send the VIO odometry to the autopilot as external vision
   odometry_max_rate: 50.0  # forwarded odometry is thinned to this [Hz]
+  ardupilot:  # ArduPilot backend
+    set_ekf_origin: false  # send SET_GPS_GLOBAL_ORIGIN at connect (needed without GPS)
+    ekf_origin: [47.397742, 8.545594, 488.0]  # EKF origin: latitude, longitude [deg], altitude AMSL [m]
+    hold_mode: brake  # the mode hold() and emergency_hold() switch to
+    setpoint_resend_rate: 5.0  # the latest setpoint is re-sent at this rate (GUIDED drops it after 3 s) [Hz]
+    setpoint_stale: 0.5  # a re-sent setpoint older than this loses its velocity and acceleration [s]
 
 daemon:  # the `monospheres run` process (monospheres_daemon/daemon.py)
   vehicle_id: uav1  # key prefix monospheres/<vehicle_id>/...

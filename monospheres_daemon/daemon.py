@@ -149,7 +149,8 @@ class Daemon:
             (settings.mapping, self.options.seed, str(self.checkpoint_path), self.options.checkpoint_period),
             self._threadsafe(self._on_map_reply), self._threadsafe(lambda r: self._on_worker_down("mapping", r)),
             self.options.worker_hang_timeout, self.options.worker_startup_timeout)
-        bounds_arg = (tuple(map(float, self.bounds.lo)), tuple(map(float, self.bounds.hi)))
+        goal_box = self.bounds.shrink(settings.control.geofence_margin)  # goals the geofence lets us reach
+        bounds_arg = (tuple(map(float, goal_box.lo)), tuple(map(float, goal_box.hi)))
         self.exploration = WorkerLink(
             "exploration", exploration_worker_main,
             (settings.exploration, bounds_arg, settings.mapping.vehicle_radius, self.options.seed),
@@ -265,7 +266,7 @@ class Daemon:
             try:
                 call = self.vehicle.land() if action == "land" else self.vehicle.hold()
                 await asyncio.wait_for(call, timeout)
-            except (VehicleError, asyncio.TimeoutError) as e:
+            except (TimeoutError, VehicleError) as e:
                 log.error("shutdown %s failed: %s", action, e)
         await self._save_map(timeout)
         loop = asyncio.get_running_loop()
@@ -277,14 +278,14 @@ class Daemon:
             sub.undeclare()
         self._subscribers.clear()
         if self._telemetry is not None:
-            self._event(wire.EventLevel.INFO, "daemon stopped")
+            self._event(wire.EventLevel.INFO, "daemon shutting down")
             self._telemetry.close()
         if self._session is not None:
             self._session.close()
             self._session = None
         try:
             await asyncio.wait_for(self.vehicle.close(), timeout)
-        except (VehicleError, asyncio.TimeoutError) as e:
+        except (TimeoutError, VehicleError) as e:
             log.error("vehicle close failed: %s", e)
         log.info("daemon stopped")
 
@@ -297,8 +298,11 @@ class Daemon:
         self.mapping.submit(SaveRequest())
         try:
             reply = await asyncio.wait_for(done, timeout)
-            log.info("map saved to %s" if reply.ok else "map not saved to %s: %s", reply.path, reply.reason)
-        except asyncio.TimeoutError:
+            if reply.ok:
+                log.info("map saved to %s", reply.path)
+            else:
+                log.error("map not saved to %s: %s", reply.path, reply.reason)
+        except TimeoutError:
             log.error("the mapping worker did not save the map within %.1f s", timeout)
 
     # -------------------------------------------------------------------------------------------- inputs
@@ -588,7 +592,6 @@ class Daemon:
 
     def _emergency_hold(self, silence_s: float) -> None:
         """Called on the watchdog thread while the loop is stalled."""
-        self.counters["watchdog_trips"] += 1
         if isinstance(self.vehicle, EmergencyHold):
             self.vehicle.emergency_hold()
         else:

@@ -266,3 +266,9 @@ class Box:
     @property
     def size(self) -> FloatArray:
         return self.hi - self.lo
+
+    def shrink(self, margin: float) -> Box:
+        """The box shrunk by ``margin`` (m) on every side (at most to a 1 cm box around its centre)."""
+        centre = (self.lo + self.hi) / 2
+        half = np.maximum((self.hi - self.lo) / 2 - margin, 0.005)
+        return Box(centre - half, centre + half)

@@ -102,3 +102,17 @@ def test_fisheye_sees_wider_than_pinhole():
 def test_invalid_camera_refused():
     with pytest.raises(ValueError, match="unknown camera model"):
         CameraModel("orthographic", 10, 10, 1.0, 1.0, 5.0, 5.0)  # type: ignore[arg-type]
+
+
+def test_box_contains_and_shrink():
+    from monospheres_daemon.geometry import Box
+
+    box = Box([0, 0, 0], [10, 4, 4])
+    inner = box.shrink(1.0)
+    np.testing.assert_allclose(inner.lo, [1, 1, 1])
+    np.testing.assert_allclose(inner.hi, [9, 3, 3])
+    assert box.contains(np.array([[0.5, 0.5, 0.5]])).tolist() == [True]
+    assert inner.contains(np.array([[0.5, 0.5, 0.5]])).tolist() == [False]
+    assert (box.shrink(5.0).size > 0).all()
+    with pytest.raises(ValueError, match="lo < hi"):
+        Box([0, 0, 0], [0, 1, 1])

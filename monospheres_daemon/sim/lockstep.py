@@ -155,7 +155,8 @@ class LockstepLoop:
                                             ground_height=world.ground_height)
         self.battery = Battery(s.sim.battery)
         self.map = SphereMap(s.mapping, seed, clock)
-        self.explorer = Explorer(s.exploration, world.bounds, self.vehicle_radius, seed, clock)
+        goal_box = world.bounds.shrink(s.control.geofence_margin)  # goals the geofence lets the vehicle reach
+        self.explorer = Explorer(s.exploration, goal_box, self.vehicle_radius, seed, clock)
         self.cycle = PlanningCycle(self.explorer, s.exploration.cycle)
         self.pilot = ExplorationPilot(s.control, world.bounds)
         state = self.dynamics.state

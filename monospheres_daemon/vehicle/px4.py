@@ -249,7 +249,7 @@ class Px4Vehicle:
         except MavsdkError as e:
             result = getattr(e, "result", None)
             raise VehicleCommandError(name, getattr(result, "name", str(result)), str(e)) from e
-        except asyncio.TimeoutError as e:
+        except TimeoutError as e:
             raise VehicleCommandError(name, "TIMEOUT", f"no answer within {self._o.command_timeout:.1f} s") from e
 
     @staticmethod
@@ -273,7 +273,7 @@ class Px4Vehicle:
         ):
             try:
                 await asyncio.wait_for(call(self._o.telemetry_rate), self._o.command_timeout)
-            except (MavsdkError, asyncio.TimeoutError) as e:
+            except (TimeoutError, MavsdkError) as e:
                 log.warning("PX4 did not accept the %s rate %.0f Hz: %r", name, self._o.telemetry_rate, e)
 
     def _start_streams(self, plugins: _Plugins) -> None:
