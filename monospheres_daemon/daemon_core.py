@@ -26,7 +26,7 @@ from monospheres_daemon.vehicle.telemetry import FlightMode, LandedState, Vehicl
 #: Autopilot modes that count as "the mode the daemon commanded" in each flying state.
 _OFFBOARD_MODES = frozenset({FlightMode.OFFBOARD, FlightMode.GUIDED})
 _COMMANDED_MODES: dict[MissionState, frozenset[FlightMode]] = {
-    MissionState.TAKEOFF: frozenset({FlightMode.TAKEOFF, FlightMode.HOLD, FlightMode.READY}),
+    MissionState.TAKEOFF: frozenset({FlightMode.TAKEOFF, FlightMode.HOLD, FlightMode.READY, FlightMode.GUIDED}),
     MissionState.EXPLORING: _OFFBOARD_MODES,
     MissionState.STOPPED: _OFFBOARD_MODES,
     MissionState.HOLD: _OFFBOARD_MODES,

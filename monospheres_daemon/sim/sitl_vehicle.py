@@ -137,6 +137,9 @@ class SitlVehicle:
         clock: wall clock (s), injectable for tests.
     """
 
+    #: The autopilot named in the log (the ArduPilot flavour subclasses this shell).
+    autopilot_name = "PX4"
+
     def __init__(
         self,
         sim: SimOptions,
@@ -158,7 +161,7 @@ class SitlVehicle:
         self.dynamics = MulticopterDynamics(sim.dynamics, start, start_yaw, seed=seed, ground_height=ground_height)
         self.battery = Battery(sim.battery)
         self._cells = sim.battery.cells
-        self.commander = Px4Commander(params, boot_time=0.0, home_position=start)
+        self.commander = self._create_commander(params, start)
         self.links = links or SitlLinks()
         self.dt = 1.0 / rate
         self.realtime_factor = realtime_factor
@@ -190,6 +193,10 @@ class SitlVehicle:
             "SITL vehicle up: autopilot link -> %s:%d, control link %s:%d, truth link -> %s:%d",
             LOOPBACK, self.links.autopilot_port, LOOPBACK, self.links.control_port, LOOPBACK, self.links.truth_port,
         )
+
+    def _create_commander(self, params: Any, home: np.ndarray) -> Any:
+        """The autopilot logic stepped by this shell (PX4 here)."""
+        return Px4Commander(params, boot_time=0.0, home_position=home)
 
     def close(self) -> None:
         for link in self._all_links():
@@ -240,7 +247,7 @@ class SitlVehicle:
         self.battery.step(self.dynamics.thrust_ratio if c.armed else 0.0, self.dt)
         c.battery(self.battery.remaining, self._t, self._state)
         for text in c.take_events():
-            log.info("PX4: %s", text)
+            log.info("%s: %s", self.autopilot_name, text)
             self._statustext(text)
         self._send_due()
 
@@ -490,19 +497,22 @@ class SitlVehicle:
         cell_mv = _clamp_int(b.voltage / cells * 1000, 0, 65534)
         volts = [cell_mv] * min(cells, 10) + [65535] * (10 - min(cells, 10))
         ext = [cell_mv] * max(0, cells - 10) + [0] * (4 - max(0, cells - 10))
-        remaining = b.remaining
-        p = self.commander.params
-        charge = (
-            mav.MAV_BATTERY_CHARGE_STATE_EMERGENCY if remaining < p.battery_emergency
-            else mav.MAV_BATTERY_CHARGE_STATE_CRITICAL if remaining < p.battery_critical
-            else mav.MAV_BATTERY_CHARGE_STATE_OK
-        )
+        charge = self._charge_state(b.remaining)
         consumed_mah = b.energy_used_wh / (3.7 * cells) * 1000
         link.conn.mav.battery_status_send(
             0, mav.MAV_BATTERY_FUNCTION_ALL, mav.MAV_BATTERY_TYPE_LIPO, 32767, volts,
             _clamp_int(b.current_a * 100, -1, 32767), int(consumed_mah), int(b.energy_used_wh * 36),
             self._remaining_percent(), 0, charge, ext,
         )
+
+    def _charge_state(self, remaining: float) -> int:
+        """MAV_BATTERY_CHARGE_STATE of the remaining charge (fraction), by the autopilot's thresholds."""
+        p = self.commander.params
+        if remaining < p.battery_emergency:
+            return mav.MAV_BATTERY_CHARGE_STATE_EMERGENCY
+        if remaining < p.battery_critical:
+            return mav.MAV_BATTERY_CHARGE_STATE_CRITICAL
+        return mav.MAV_BATTERY_CHARGE_STATE_OK
 
     def _remaining_percent(self) -> int:
         return _clamp_int(self.battery.remaining * 100, 0, 100)

@@ -10,10 +10,14 @@ def create_vehicle(options: VehicleOptions) -> Vehicle:
     """The :class:`Vehicle` for ``options.backend`` (not yet connected: call ``connect()``).
 
     Raises:
-        VehicleError: the backend is not available in this build.
+        VehicleError: the backend is unknown.
     """
     if options.backend == "px4":
         from monospheres_daemon.vehicle.px4 import Px4Vehicle
 
         return Px4Vehicle(options)
-    raise VehicleError(f"vehicle backend {options.backend!r} is not available yet (only px4)")
+    if options.backend == "ardupilot":
+        from monospheres_daemon.vehicle.ardupilot import ArduPilotVehicle
+
+        return ArduPilotVehicle(options)
+    raise VehicleError(f"unknown vehicle backend {options.backend!r} (px4 | ardupilot)")

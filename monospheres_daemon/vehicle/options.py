@@ -9,6 +9,20 @@ from monospheres_daemon.options import option
 
 
 @dataclass(frozen=True)
+class ArduPilotOptions:
+    """What only the ArduPilot backend uses."""
+
+    set_ekf_origin: bool = option(False, doc="send SET_GPS_GLOBAL_ORIGIN at connect (needed without GPS)")
+    ekf_origin: tuple[float, float, float] = option((47.397742, 8.545594, 488.0),
+                                                    doc="EKF origin: latitude, longitude [deg], altitude AMSL [m]")
+    hold_mode: Literal["brake", "loiter"] = option("brake", doc="the mode hold() and emergency_hold() switch to")
+    setpoint_resend_rate: float = option(5.0, lo=4.0, hi=50.0, unit="Hz",
+                                         doc="the latest setpoint is re-sent at this rate (GUIDED drops it after 3 s)")
+    setpoint_stale: float = option(0.5, lo=0.05, hi=2.5, unit="s",
+                                   doc="a re-sent setpoint older than this loses its velocity and acceleration")
+
+
+@dataclass(frozen=True)
 class VehicleOptions:
     """The autopilot backend and its MAVLink connection."""
 
@@ -22,3 +36,4 @@ class VehicleOptions:
                                    doc="requested rate of position and attitude telemetry")
     forward_odometry: bool = option(False, doc="send the VIO odometry to the autopilot as external vision")
     odometry_max_rate: float = option(50.0, lo=1.0, hi=500.0, unit="Hz", doc="forwarded odometry is thinned to this")
+    ardupilot: ArduPilotOptions = option(ArduPilotOptions(), doc="ArduPilot backend")

@@ -1,5 +1,8 @@
+import dataclasses
+
 import pytest
 
+from monospheres_daemon.vehicle.ardupilot import ArduPilotVehicle
 from monospheres_daemon.vehicle.backends import create_vehicle
 from monospheres_daemon.vehicle.interface import Vehicle, VehicleError
 from monospheres_daemon.vehicle.options import VehicleOptions
@@ -14,6 +17,11 @@ def test_px4_backend_is_a_vehicle():
     assert isinstance(t, VehicleTelemetry) and not t.connected and t.flight_mode == FlightMode.UNKNOWN
 
 
-def test_unavailable_backend_is_refused_by_name():
-    with pytest.raises(VehicleError, match="ardupilot"):
-        create_vehicle(VehicleOptions(backend="ardupilot"))
+def test_ardupilot_backend_is_a_vehicle():
+    v = create_vehicle(VehicleOptions(backend="ardupilot"))
+    assert isinstance(v, ArduPilotVehicle) and isinstance(v, Vehicle) and not v.telemetry().connected
+
+
+def test_unknown_backend_is_refused_by_name():
+    with pytest.raises(VehicleError, match="betaflight"):
+        create_vehicle(dataclasses.replace(VehicleOptions(), backend="betaflight"))
