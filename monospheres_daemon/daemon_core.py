@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from monospheres_daemon.control.geofence import inside_fence
 from monospheres_daemon.control.mission import Action, Command, HoldReason, MissionInputs, MissionOutput, MissionState
 from monospheres_daemon.geometry import Box, FloatArray
 from monospheres_daemon.vehicle.telemetry import FlightMode, LandedState, VehicleTelemetry
@@ -101,7 +102,7 @@ def mission_inputs(obs: Observation, t: VehicleTelemetry, state: MissionState, b
         path_stamp=obs.path_stamp,
         path_goal_reached=obs.path_goal_reached,
         collision_stop=obs.collision_stop,
-        geofence_breach=finite and not bool(bounds.contains(p[None], geofence_margin)[0]),
+        geofence_breach=finite and not inside_fence(p, bounds, geofence_margin),
         workers_alive=obs.workers_alive,
         worker_restarts=obs.worker_restarts,
         command=obs.command,

@@ -1,10 +1,11 @@
 """Child processes that are started together, waited for, and always stopped by PID.
 
 Each child runs in its own session (its PID is its process-group id), with stdout and stderr appended to
-``<log_dir>/<name>.log``. Readiness is a regular expression on that log. :meth:`ProcessGroup.stop` sends SIGTERM
-to the child's process group, waits, then SIGKILLs the group and every descendant recorded by PID (a worker that
-left the group is still found through psutil). :meth:`ProcessGroup.stop_all` stops the children in reverse start
-order; the group is a context manager so nothing is left running when the caller fails.
+``<log_dir>/<name>.log``. Readiness is a regular expression on that log. :meth:`ProcessGroup.stop` sends
+SIGTERM to the child (so it can stop its own workers in order), waits, then SIGKILLs the child's process group
+and every descendant recorded by PID (a worker that left the group is still found through psutil).
+:meth:`ProcessGroup.stop_all` stops the children in reverse start order; the group is a context manager, so
+nothing is left running when the caller fails.
 """
 
 from __future__ import annotations
@@ -133,12 +134,14 @@ class ProcessGroup:
             os.kill(child.pid, sig)
 
     def stop(self, name: str, timeout: float | None = None) -> int | None:
-        """SIGTERM the child's group, SIGKILL it and its descendants after ``timeout`` s; returns its exit code."""
+        """SIGTERM the child (it stops its own children), then SIGKILL its group and every descendant still
+        running after ``timeout`` s; returns the child's exit code."""
         child = self.children[name]
         timeout = self.stop_timeout if timeout is None else timeout
         tree = self.descendants(name)
         if child.alive():
-            _signal_group(child.pid, signal.SIGTERM)
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(child.pid, signal.SIGTERM)
             try:
                 child.proc.wait(timeout)
             except subprocess.TimeoutExpired:

@@ -183,14 +183,17 @@ class Operator:
     """The operator on the SITL's control link: the true pose stream, mode, landed state and injections.
 
     The project's SITL takes SET_MESSAGE_INTERVAL per link, so the operator asks for LOCAL_POSITION_NED at
-    ``truth_rate`` Hz (its local position is the truth). A reader thread keeps the latest values.
+    ``truth_rate`` Hz (its local position is the truth) and HEARTBEAT at ``heartbeat_rate`` Hz (mode changes
+    seen sooner). A reader thread keeps the latest values.
     """
 
-    def __init__(self, control_port: int, truth_rate: float = 20.0) -> None:
+    def __init__(self, control_port: int, truth_rate: float = 20.0, heartbeat_rate: float = 1.0) -> None:
         self.conn = mavutil.mavlink_connection(f"udpout:127.0.0.1:{control_port}", source_system=254)
         self.conn.port.bind(("127.0.0.1", 0))
         self.truth_rate = truth_rate
+        self.heartbeat_rate = heartbeat_rate
         self.trajectory: list[TruthPoint] = []
+        self._last_truth = -math.inf
         self.mode: Px4Mode | None = None
         self.armed = False
         self.landed_state = 0
@@ -206,6 +209,7 @@ class Operator:
     def _request_streams(self) -> None:
         self.conn.mav.heartbeat_send(mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0, 0)
         for msg_id, rate in ((mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED, self.truth_rate),
+                             (mav.MAVLINK_MSG_ID_HEARTBEAT, self.heartbeat_rate),
                              (mav.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, 5.0),
                              (mav.MAVLINK_MSG_ID_BATTERY_STATUS, 1.0)):
             self.command(mav.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / rate)
@@ -224,7 +228,11 @@ class Operator:
         self.command(mav.MAV_CMD_DO_SET_MODE, mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub)
 
     def _read(self) -> None:
+        requested_at = time.monotonic()
         while not self._stop.is_set():
+            if time.monotonic() - requested_at > 1.0 and self._silent():
+                self._request_streams()  # the SITL was not listening yet (UDP): ask again
+                requested_at = time.monotonic()
             try:
                 msg = self.conn.recv_match(blocking=True, timeout=0.2)
             except (OSError, ValueError) as e:
@@ -235,11 +243,17 @@ class Operator:
             with self._lock:
                 self._handle(msg)
 
+    def _silent(self) -> bool:
+        """No truth sample in the last second (never started, or the request was lost)."""
+        with self._lock:
+            return not self.trajectory or time.monotonic() - self._last_truth > 1.0
+
     def _handle(self, msg: Any) -> None:
         kind = msg.get_type()
         if kind == "LOCAL_POSITION_NED":
             p = ned_to_enu(np.array([msg.x, msg.y, msg.z]))
             self.trajectory.append(TruthPoint(msg.time_boot_ms / 1000.0, (float(p[0]), float(p[1]), float(p[2]))))
+            self._last_truth = time.monotonic()
         elif kind == "HEARTBEAT" and msg.autopilot == mav.MAV_AUTOPILOT_PX4:
             mode = mode_from_custom_mode(msg.custom_mode)
             if mode != self.mode:

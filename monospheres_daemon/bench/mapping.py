@@ -2,7 +2,8 @@
 
 The flight (``mapping_scene``) crosses a field of textured boxes; every frame goes through
 :meth:`SphereMap.update` with the default mapping options, timed by the map's own stage timer.
-BLAS runs single-threaded (threadpoolctl), as in the mapping worker.
+BLAS runs single-threaded (threadpoolctl), as in the mapping worker. ``--cpu-clock`` times with the
+thread's CPU clock instead of wall time, which other jobs on a shared machine disturb much less.
 """
 
 from __future__ import annotations
@@ -30,6 +31,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0, help="scene, noise and sampling seed")
     parser.add_argument("--config", type=Path, default=None, help="settings file overlaid on config/default.yaml")
     parser.add_argument("--xi", type=float, default=None, help="override the obstacle resolution xi (m)")
+    parser.add_argument(
+        "--cpu-clock", action="store_true", help="time with the thread's CPU time (time.thread_time), not wall time"
+    )
 
 
 def _stats(values: list[float]) -> dict[str, float]:
@@ -45,13 +49,14 @@ def run(args: argparse.Namespace) -> int:
         options = dataclasses.replace(options, xi=args.xi)
     scene = generate_scene(args.seed)
     poses = camera_poses(args.frames)
-    smap = SphereMap(options, seed=args.seed, clock=time.perf_counter)
+    clock = time.thread_time if args.cpu_clock else time.perf_counter
+    smap = SphereMap(options, seed=args.seed, clock=clock)
     totals: list[float] = []
     stages: dict[str, list[float]] = {}
     by_size: dict[int, list[float]] = {}
     print(
         f"mapping bench: {args.frames} frames, {len(scene.landmarks)} landmarks, {len(scene.box_lo)} boxes, "
-        f"xi {options.xi} m"
+        f"xi {options.xi} m, {'thread CPU' if args.cpu_clock else 'wall'} clock"
     )
     with threadpool_limits(limits=1):
         for k, frame in enumerate(vio_frames(scene, poses, args.seed), start=1):
@@ -77,6 +82,7 @@ def run(args: argparse.Namespace) -> int:
         "frames": args.frames,
         "seed": args.seed,
         "xi": options.xi,
+        "clock": "thread_cpu" if args.cpu_clock else "wall",
         "update_ms": _stats(totals),
         "stages": {s: _stats(v) for s, v in stages.items()},
         "spheres": len(snap.sphere_radii),

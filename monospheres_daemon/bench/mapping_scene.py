@@ -56,8 +56,12 @@ def camera_poses(n_frames: int, speed: float = 3.0, rate: float = 10.0, half: fl
     return poses
 
 
-def generate_scene(seed: int, half: float = 100.0, n_boxes: int = 260, density: float = 2.0) -> Scene:
-    """Boxes kept at least 4 m off the flight path, and landmarks at ``density`` per m^2 (ground: a third)."""
+def generate_scene(seed: int, half: float = 100.0, n_boxes: int = 260, density: float = 4.0) -> Scene:
+    """Boxes kept at least 4 m off the flight path, and landmarks at ``density`` per m^2 (ground: a third).
+
+    At 4 features/m^2 the mean feature spacing (0.5 m) exceeds the default xi (0.3 m), so the map keeps
+    more than 20,000 obstacle points by the end of the 2,000-frame flight.
+    """
     rng = np.random.default_rng(seed)
     path = _path(np.linspace(0, 2 * np.pi, 4000), half - 10.0)
     path_tree = cKDTree(path[:, :2])

@@ -67,14 +67,17 @@ class ExplorationPilot:
         self.tracker.reset(position, velocity, yaw)
         self.state = PilotState.IDLE
 
-    def follow(self, waypoints: FloatArray, goal_heading: float | None, planned_at: float) -> bool:
+    def follow(self, waypoints: FloatArray, goal_heading: float | None, planned_at: float,
+               require_clear: bool = True) -> bool:
         """Follow a new path planned at ``planned_at`` (s); returns whether it was accepted.
 
-        A path whose first metres pass a live point, or (while stopped) one planned before the stop,
-        is refused (the caller should drop that goal and plan another).
+        A path planned before the last stop is refused, and so is one whose first metres pass a live
+        point when ``require_clear`` (the caller should drop that goal and plan another). A path home
+        has no alternative, so it is followed with ``require_clear=False`` and the live-cloud check
+        stops it if it really runs into something.
         """
         stale = self.state == PilotState.STOPPED and planned_at <= self.stopped_at
-        if stale or not self._path_clear(waypoints):
+        if stale or (require_clear and not self._path_clear(waypoints)):
             self.refused_paths += 1
             return False
         try:

@@ -1,4 +1,8 @@
-"""Geofence: the predicted trajectory must stay inside the exploration box shrunk by a margin (world ENU)."""
+"""Geofence: the predicted trajectory must stay inside the exploration box shrunk by a margin (world ENU).
+
+The margin applies to the sides and the top; the floor of the box is the ground, which the map's
+obstacle points already keep the vehicle off, so a margin there would forbid low flight for nothing.
+"""
 
 from __future__ import annotations
 
@@ -30,7 +34,7 @@ def check_geofence(predicted: FloatArray, box: Box, margin: float, sample_dt: fl
     traj = np.asarray(predicted, dtype=np.float64).reshape(-1, 3)
     if len(traj) == 0:
         return GeofenceVerdict(False, np.inf, -1, -np.inf)
-    lo, hi = box.lo + margin, box.hi - margin
+    lo, hi = fence_limits(box, margin)
     with np.errstate(invalid="ignore"):
         violation = np.maximum(lo - traj, traj - hi).max(axis=1)
     violation = np.where(np.isfinite(violation), violation, np.inf)
@@ -39,3 +43,15 @@ def check_geofence(predicted: FloatArray, box: Box, margin: float, sample_dt: fl
         return GeofenceVerdict(False, np.inf, -1, float(violation.max()))
     first = int(outside[0])
     return GeofenceVerdict(True, first * sample_dt, first, float(violation.max()))
+
+
+def fence_limits(box: Box, margin: float) -> tuple[FloatArray, FloatArray]:
+    """The corners ``(lo, hi)`` of the fenced region: ``box`` shrunk by ``margin`` except at its floor."""
+    return box.lo + np.array([margin, margin, 0.0]), box.hi - margin
+
+
+def inside_fence(position: FloatArray, box: Box, margin: float) -> bool:
+    """Whether ``position`` ``(3,)`` lies inside the fenced region (non-finite: no)."""
+    p = np.asarray(position, dtype=np.float64).reshape(3)
+    lo, hi = fence_limits(box, margin)
+    return bool(np.isfinite(p).all() and (p >= lo).all() and (p <= hi).all())

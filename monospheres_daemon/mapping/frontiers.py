@@ -43,8 +43,10 @@ class Frontiers:
         o = self.options
         gap = spheres.distance_to_surfaces(points, self._search_radius(spheres))
         in_band = (gap > 0) & (gap >= o.frontier_band_min * o.r_min) & (gap <= o.frontier_band_max * o.r_min)
-        d_obs, _ = obstacles.index.nearest(points, upper=o.frontier_max_obstacle_distance)
-        return in_band & (d_obs > o.frontier_obstacle_clearance) & np.isfinite(d_obs)
+        band = np.nonzero(in_band)[0]
+        d_obs, _ = obstacles.index.nearest(points[band], upper=o.frontier_max_obstacle_distance)
+        in_band[band] = (d_obs > o.frontier_obstacle_clearance) & np.isfinite(d_obs)
+        return in_band
 
     def update(
         self,
@@ -59,10 +61,11 @@ class Frontiers:
         lo, hi = polyhedron.lo - margin, polyhedron.hi + margin
         near = ((self.points >= lo) & (self.points <= hi)).all(axis=1)
         idx = np.nonzero(near)[0]
-        bad = idx[~self.valid(self.points[idx], spheres, obstacles)] if len(idx) else idx
-        kept = np.delete(self.points, bad, axis=0)
         cand = polyhedron.sample_surface(rng, o.frontier_samples_per_update)
-        cand = cand[self.valid(cand, spheres, obstacles)] if len(cand) else cand
+        ok = self.valid(np.concatenate([self.points[idx], cand], axis=0), spheres, obstacles)
+        bad = idx[~ok[: len(idx)]]
+        cand = cand[ok[len(idx) :]]
+        kept = np.delete(self.points, bad, axis=0)
         if len(cand) and len(kept):
             local = kept[((kept >= lo) & (kept <= hi)).all(axis=1)]
             if len(local):

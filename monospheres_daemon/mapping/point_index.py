@@ -108,52 +108,60 @@ class PointIndex:
 
     def query_ball(self, points: FloatArray, radius: float | FloatArray) -> tuple[IntArray, IntArray]:
         """All (query index, slot) pairs of alive points within ``radius`` (scalar or per query) of ``points``."""
+        q, s, _ = self.query_ball_distances(points, radius)
+        return q, s
+
+    def query_ball_distances(
+        self, points: FloatArray, radius: float | FloatArray
+    ) -> tuple[IntArray, IntArray, FloatArray]:
+        """:meth:`query_ball` with the distance (m) of each pair."""
         p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
         r = np.broadcast_to(np.asarray(radius, dtype=np.float64), (len(p),))
         if len(p) == 0:
-            return _EMPTY, _EMPTY
+            return _EMPTY, _EMPTY, np.zeros(0)
         queries = cKDTree(p)
-        qs, ss = [], []
+        qs, ss, ds = [], [], []
         for tree, ids in self._trees():
             m = queries.sparse_distance_matrix(tree, float(r.max()), output_type="ndarray")
-            keep = m["v"] <= r[m["i"]]
-            qs.append(m["i"][keep].astype(np.int64))
-            ss.append(ids[m["j"][keep]])
+            i, v = m["i"].astype(np.int64), m["v"]
+            s = ids[m["j"]]
+            keep = (v <= r[i]) & self._alive[s]
+            qs.append(i[keep])
+            ss.append(s[keep])
+            ds.append(v[keep])
         if not qs:
-            return _EMPTY, _EMPTY
-        q, s = np.concatenate(qs), np.concatenate(ss)
-        keep = self._alive[s]
-        return q[keep], s[keep]
+            return _EMPTY, _EMPTY, np.zeros(0)
+        return np.concatenate(qs), np.concatenate(ss), np.concatenate(ds)
 
     def nearest(self, points: FloatArray, upper: float = np.inf, k: int = 8) -> tuple[FloatArray, IntArray]:
-        """Distance to and slot of the nearest alive point per query (``inf`` and -1 if none within ``upper``)."""
+        """Distance to and slot of the nearest alive point per query (``inf`` and -1 if none within ``upper``).
+
+        Each tree is asked for the ``k`` nearest points; queries whose ``k`` nearest are all deleted ask
+        again for eight times as many, until an alive point or fewer than asked for is found.
+        """
         p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
         best = np.full(len(p), np.inf)
         slot = np.full(len(p), -1, dtype=np.int64)
         if len(p) == 0:
             return best, slot
-        rows = np.arange(len(p))
         for tree, ids in self._trees():
-            kk = min(k, tree.n)
-            d, j = tree.query(p, k=kk, distance_upper_bound=upper)
-            d, j = d.reshape(len(p), kk), j.reshape(len(p), kk)
-            found = j < tree.n
-            s = np.where(found, ids[np.minimum(j, tree.n - 1)], -1)
-            ok = found & self._alive[np.maximum(s, 0)]
-            d = np.where(ok, d, np.inf)
-            col = d.argmin(axis=1)
-            dmin = d[rows, col]
-            better = dmin < best
-            best[better] = dmin[better]
-            slot[better] = s[rows, col][better]
-            # All k neighbours found but deleted: search that query exhaustively.
-            for qi in np.nonzero(found.all(axis=1) & ~ok.any(axis=1))[0]:
-                lst = np.asarray(tree.query_ball_point(p[qi], upper), dtype=np.int64)
-                cand = ids[lst] if len(lst) else _EMPTY
-                cand = cand[self._alive[cand]]
-                if len(cand):
-                    dd = np.linalg.norm(self._pos[cand] - p[qi], axis=1)
-                    m = int(dd.argmin())
-                    if dd[m] < best[qi]:
-                        best[qi], slot[qi] = dd[m], cand[m]
+            rows = np.arange(len(p))
+            kk = min(max(k, 1), tree.n)
+            while len(rows):
+                d, j = tree.query(p[rows], k=kk, distance_upper_bound=upper)
+                d, j = d.reshape(len(rows), kk), j.reshape(len(rows), kk)
+                found = j < tree.n
+                s = np.where(found, ids[np.minimum(j, tree.n - 1)], -1)
+                ok = found & self._alive[np.maximum(s, 0)]
+                d = np.where(ok, d, np.inf)
+                col = d.argmin(axis=1)
+                r = np.arange(len(rows))
+                dmin = d[r, col]
+                better = dmin < best[rows]
+                best[rows[better]] = dmin[better]
+                slot[rows[better]] = s[r, col][better]
+                if kk >= tree.n:
+                    break
+                rows = rows[found.all(axis=1) & ~ok.any(axis=1)]
+                kk = min(8 * kk, tree.n)
         return best, slot

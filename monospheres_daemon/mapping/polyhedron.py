@@ -16,8 +16,12 @@ from scipy.spatial.distance import cdist
 from monospheres_daemon.geometry import BoolArray, CameraModel, FloatArray, RigidTransform
 from monospheres_daemon.mapping.depth_mesh import DepthMesh
 
-#: Point-triangle pairs evaluated per vectorised chunk in :meth:`FreeSpacePolyhedron.signed_distance`.
+#: Point-triangle pairs evaluated per vectorised chunk in :meth:`FreeSpacePolyhedron.unsigned_distance`.
 _PAIR_CHUNK = 65536
+#: Triangles with the smallest lower bounds evaluated first per point, for a tight upper bound.
+_FIRST_TRIANGLES = 4
+#: Slack (m) taken off the lower bounds so that rounding never prunes the nearest triangle.
+_BOUND_SLACK = 1e-9
 
 
 def point_triangle_distance(p: FloatArray, a: FloatArray, b: FloatArray, c: FloatArray) -> FloatArray:
@@ -88,6 +92,13 @@ class FreeSpacePolyhedron:
         self.is_mesh_face = np.arange(len(surface_cam)) < len(tri)
         self._centres = self.surface.mean(axis=1)
         self._radii = np.linalg.norm(self.surface - self._centres[:, None, :], axis=2).max(axis=1)
+        normals = np.cross(self.surface[:, 1] - self.surface[:, 0], self.surface[:, 2] - self.surface[:, 0])
+        length = np.linalg.norm(normals, axis=1)
+        flat = length > 0
+        #: Unit normals of the surface triangles' planes (zero for degenerate triangles: no plane bound).
+        self._plane_normals = np.zeros_like(normals)
+        self._plane_normals[flat] = normals[flat] / length[flat, None]
+        self._plane_offsets = np.einsum("ij,ij->i", self._plane_normals, self.surface[:, 0])
         corners = T_world_cam.apply(np.vstack([v, np.zeros((1, 3))]))
         self.lo: FloatArray = corners.min(axis=0)
         self.hi: FloatArray = corners.max(axis=0)
@@ -129,28 +140,44 @@ class FreeSpacePolyhedron:
         """Distance (m) from the camera to F_d along unit camera-frame rays; ``-inf`` where a ray misses."""
         return self._ray_hits(np.asarray(rays_cam, dtype=np.float64).reshape(-1, 3))[1]
 
-    def unsigned_distance(self, points: FloatArray, cap: float = np.inf) -> FloatArray:
-        """Distance (m) from world points to the closed surface of P_f, clipped at ``cap``.
+    def unsigned_distance(
+        self, points: FloatArray, cap: float | FloatArray = np.inf, floor: float | FloatArray = -np.inf
+    ) -> FloatArray:
+        """Distance (m) from world points to the closed surface of P_f, clipped at ``cap`` (scalar or per point).
 
-        Bounded work: a triangle is evaluated for a point only if its bounding sphere is closer than the
-        point's distance to the nearest surface vertex (an upper bound) and than ``cap``.
+        Where the distance is at most ``floor`` (scalar or per point) the result is only guaranteed to be
+        at most ``floor``: callers that take ``max(floor, d)`` need no more. Bounded work: per point, the
+        triangles with the smallest lower bounds (bounding sphere, supporting plane) are evaluated first,
+        and then only the triangles whose lower bound is below the best distance so far and ``cap``.
         """
         p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-        out = np.full(len(p), float(cap))
-        if len(p) == 0:
+        n = len(p)
+        out = np.array(np.broadcast_to(np.asarray(cap, dtype=np.float64), (n,)))
+        if n == 0 or len(self.surface) == 0:
             return out
-        d_centres = cdist(p, self._centres)
-        lower = d_centres - self._radii[None, :]
-        vertices = self.surface.reshape(-1, 3)
-        upper = np.minimum(cdist(p, vertices).min(axis=1), cap)
+        lower = cdist(p, self._centres)
+        lower -= self._radii[None, :]
+        plane = np.abs(p @ self._plane_normals.T - self._plane_offsets[None, :])
+        np.maximum(lower, plane, out=lower)
+        lower -= _BOUND_SLACK
+        upper = out.copy()
+        k = min(_FIRST_TRIANGLES, len(self.surface))
+        first = np.argpartition(lower, k - 1, axis=1)[:, :k]
+        rows = np.repeat(np.arange(n), k)
+        self._pair_distances(p, rows, first.ravel(), upper)
+        lower[rows, first.ravel()] = np.inf
+        lower[upper <= np.broadcast_to(np.asarray(floor, dtype=np.float64), (n,))] = np.inf
         qi, ti = np.nonzero(lower < upper[:, None])
+        self._pair_distances(p, qi, ti, upper)
+        np.minimum(out, upper, out=out)
+        return out
+
+    def _pair_distances(self, p: FloatArray, qi: np.ndarray, ti: np.ndarray, best: FloatArray) -> None:
+        """``best[q] = min(best[q], distance(p[q], triangle t))`` over the pairs ``(qi, ti)``."""
         for s in range(0, len(qi), _PAIR_CHUNK):
             q, t = qi[s : s + _PAIR_CHUNK], ti[s : s + _PAIR_CHUNK]
             tri = self.surface[t]
-            d = point_triangle_distance(p[q], tri[:, 0], tri[:, 1], tri[:, 2])
-            np.minimum.at(upper, q, d)
-        np.minimum(out, upper, out=out)
-        return out
+            np.minimum.at(best, q, point_triangle_distance(p[q], tri[:, 0], tri[:, 1], tri[:, 2]))
 
     def signed_distance(self, points: FloatArray, cap: float = np.inf) -> FloatArray:
         """Signed distance (m) to the surface of P_f, positive inside, clipped to ``[-cap, cap]``."""

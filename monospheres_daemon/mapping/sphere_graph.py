@@ -20,13 +20,14 @@ class SphereGraph:
         self.index = PointIndex()
         self._radii = np.zeros(1024)
         self._adjacency: dict[int, set[int]] = {}
+        self._n_edges = 0
 
     def __len__(self) -> int:
         return len(self.index)
 
     @property
     def n_edges(self) -> int:
-        return sum(len(n) for n in self._adjacency.values()) // 2
+        return self._n_edges
 
     def centres(self, slots: IntArray) -> FloatArray:
         return self.index.positions[slots]
@@ -62,7 +63,9 @@ class SphereGraph:
 
     def remove(self, slots: IntArray) -> None:
         for s in np.asarray(slots, dtype=np.int64).tolist():
-            for n in self._adjacency.pop(s, set()):
+            nbrs = self._adjacency.pop(s, set())
+            self._n_edges -= len(nbrs)
+            for n in nbrs:
                 self._adjacency[n].discard(s)
         self.index.remove(slots)
 
@@ -73,10 +76,9 @@ class SphereGraph:
         """
         p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
         out = np.full(len(p), np.inf)
-        q, s = self.index.query_ball(p, search)
+        q, s, d = self.index.query_ball_distances(p, search)
         if len(q):
-            d = np.linalg.norm(p[q] - self.index.positions[s], axis=1) - self._radii[s]
-            np.minimum.at(out, q, d)
+            np.minimum.at(out, q, d - self._radii[s])
         return out
 
     def redundant_next_to_existing(self, centres: FloatArray, radii: FloatArray, factor: float) -> np.ndarray:
@@ -89,8 +91,7 @@ class SphereGraph:
         out = np.zeros(len(c), dtype=bool)
         if len(c) == 0 or len(self) == 0:
             return out
-        q, s = self.index.query_ball(c, factor * (r + self.max_radius()) / 2)
-        dist = np.linalg.norm(c[q] - self.index.positions[s], axis=1)
+        q, s, dist = self.index.query_ball_distances(c, factor * (r + self.max_radius()) / 2)
         hit = (self._radii[s] >= r[q]) & (dist < factor * (r[q] + self._radii[s]) / 2)
         out[q[hit]] = True
         return out
@@ -102,8 +103,8 @@ class SphereGraph:
         if len(touched) == 0:
             return
         c, r = self.index.positions[touched], self._radii[touched]
-        q, s = self.index.query_ball(c, r + self.max_radius())
-        ok = (s != touched[q]) & (np.linalg.norm(c[q] - self.index.positions[s], axis=1) < r[q] + self._radii[s])
+        q, s, dist = self.index.query_ball_distances(c, r + self.max_radius())
+        ok = (s != touched[q]) & (dist < r[q] + self._radii[s])
         q, s = q[ok], s[ok]
         order = np.argsort(q, kind="stable")
         q, s = q[order], s[order]
@@ -111,11 +112,13 @@ class SphereGraph:
         for k, slot in enumerate(touched.tolist()):
             new = set(s[bounds[k] : bounds[k + 1]].tolist())
             old = self._adjacency[slot]
-            for n in old - new:
+            gone, came = old - new, new - old
+            for n in gone:
                 self._adjacency[n].discard(slot)
-            for n in new - old:
+            for n in came:
                 self._adjacency[n].add(slot)
             self._adjacency[slot] = new
+            self._n_edges += len(came) - len(gone)
 
     def _stays_connected_without(self, slot: int, via: int | None = None) -> bool:
         """Whether the neighbours of ``slot`` stay connected through their own neighbours once it is gone.
@@ -183,3 +186,4 @@ class SphereGraph:
         for a, b in np.asarray(edges, dtype=np.int64).reshape(-1, 2).tolist():
             self._adjacency[int(slots[a])].add(int(slots[b]))
             self._adjacency[int(slots[b])].add(int(slots[a]))
+        self._n_edges = sum(len(n) for n in self._adjacency.values()) // 2

@@ -204,12 +204,16 @@ class SphereMap:
         slots = sph.in_box(lo - grow, hi + grow)
         r_old = sph.radii(slots)
         centres = sph.centres(slots)
-        r_new = np.minimum(r_old, point_clearance(centres))
+        clearance = point_clearance(centres)
+        r_new = np.minimum(r_old, clearance)
         if poly is not None:
-            may_grow = np.nonzero(r_new >= r_old)[0]  # only these can be enlarged by P_f
+            # Only spheres inside P_f with r_new >= r_old can grow; outside, d(c, P_f) <= 0 changes nothing.
+            may_grow = np.nonzero(r_new >= r_old)[0]
+            may_grow = may_grow[poly.contains(centres[may_grow])]
             if len(may_grow):
-                d_poly = poly.signed_distance(centres[may_grow], cap=o.r_max)
-                r_new[may_grow] = np.minimum(np.maximum(r_old[may_grow], d_poly), point_clearance(centres[may_grow]))
+                cap = np.minimum(clearance[may_grow], o.r_max)
+                d_poly = poly.unsigned_distance(centres[may_grow], cap=cap, floor=r_old[may_grow])
+                r_new[may_grow] = np.minimum(np.maximum(r_old[may_grow], d_poly), clearance[may_grow])
         r_new = np.minimum(r_new, o.r_max)
         changed = r_new != r_old
         dead = r_new < o.r_min
@@ -221,12 +225,14 @@ class SphereMap:
         if poly is not None and o.new_spheres_per_update > 0:
             cand = poly.sample_interior(self._rng, o.new_spheres_per_update, o.max_sample_distance)
             d_pts = point_clearance(cand)
-            cand, d_pts = cand[d_pts > o.r_min], d_pts[d_pts > o.r_min]
+            keep = (d_pts > o.r_min) & poly.contains(cand)  # outside P_f the radius would be negative
+            cand, d_pts = cand[keep], d_pts[keep]
             if len(cand):
-                r = np.minimum(np.minimum(poly.signed_distance(cand, cap=o.r_max), d_pts), o.r_max)
-                clear, _ = self._obstacles.index.nearest(cand, upper=o.vehicle_radius)
-                ok = (r > o.r_min) & ~np.isfinite(clear)
-                ok[ok] = ~sph.redundant_next_to_existing(cand[ok], r[ok], o.redundancy_factor)
+                r = poly.unsigned_distance(cand, cap=np.minimum(d_pts, o.r_max), floor=o.r_min)
+                big = np.nonzero(r > o.r_min)[0]
+                clear, _ = self._obstacles.index.nearest(cand[big], upper=o.vehicle_radius)
+                ok = big[~np.isfinite(clear)]
+                ok = ok[~sph.redundant_next_to_existing(cand[ok], r[ok], o.redundancy_factor)]
                 added = sph.add(cand[ok], r[ok])
                 c.spheres_added = len(added)
                 touched.append(added)

@@ -28,6 +28,9 @@ from monospheres_daemon.vio import Odometry, VioFrame
 
 #: The first ray cast of a frame covers this many times ``max_tracked`` candidates.
 _CAST_FACTOR = 2
+#: Landmarks within ``max_range`` plus this (m) of a centre are kept between frames while the camera
+#: stays within this distance of that centre, so most frames need no KD-tree query.
+_NEAR_MARGIN = 3.0
 
 
 def camera_mount(pitch_down: float = 0.0) -> RigidTransform:
@@ -68,7 +71,11 @@ class SparseVioSensor:
         self.landmarks = sample_landmarks(world, options.landmark_density_scale, np.random.default_rng(landmark_seed))
         n = len(self.landmarks)
         self._tree = cKDTree(self.landmarks) if n else None
+        self._near_centre = np.full(3, np.inf)
+        self._near_ids = np.zeros(0, dtype=np.int64)
+        self._near_points = np.zeros((0, 3))
         self._priority = self._rng.permutation(n)  # stable order in which untracked landmarks get picked
+        self._by_priority = np.argsort(self._priority)  # landmark index by priority rank
         self._track_id = np.full(n, -1, dtype=np.int64)
         self._track_start = np.full(n, np.nan)
         self._first_cam = np.zeros((n, 3))
@@ -134,23 +141,44 @@ class SparseVioSensor:
         if self._tree is None:
             return np.zeros(0, dtype=np.int64)
         cam = T_world_cam.translation
-        near = np.asarray(self._tree.query_ball_point(cam, o.max_range, return_sorted=False), dtype=np.int64)
+        near, near_points = self._within_range(cam)
         if len(near) == 0:
             return near
-        pts_cam = T_world_cam.inverse().apply(self.landmarks[near])
+        pts_cam = T_world_cam.inverse().apply(near_points)
         dist = np.linalg.norm(pts_cam, axis=1)
         ahead = np.flatnonzero((dist >= o.min_range) & (pts_cam[:, 2] > dist * math.cos(self.camera.max_incidence)))
         cand = near[ahead[self.camera.in_fov(pts_cam[ahead], o.image_margin)]]
-        # Longest-tracked first, then the stable random order of new features.
+        # Longest-tracked first (by start stamp, then priority), then the stable random order of new features.
         start = self._track_start[cand]
-        order = np.lexsort((self._priority[cand], np.where(np.isnan(start), np.inf, start)))
-        cand = cand[order]
-        # One ray cast for the most likely candidates; a second one for the rest only if too few were visible.
-        first = _CAST_FACTOR * o.max_tracked
-        chosen = self._unoccluded(cam, cand[:first])
-        if len(chosen) < o.max_tracked and len(cand) > first:
-            chosen = np.concatenate([chosen, self._unoccluded(cam, cand[first:])])
-        return chosen[: o.max_tracked]
+        new = np.isnan(start)
+        tracked = cand[~new]
+        tracked = tracked[np.lexsort((self._priority[tracked], start[~new]))]
+        cand = np.concatenate([tracked, self._by_priority[np.sort(self._priority[cand[new]])]])
+        # Ray casts in order until max_tracked are visible: the first for the most likely candidates, each
+        # further one sized from the share of candidates visible so far.
+        chosen: list[np.ndarray] = []
+        found = done = 0
+        size = _CAST_FACTOR * o.max_tracked
+        while done < len(cand) and found < o.max_tracked:
+            part = self._unoccluded(cam, cand[done : done + size])
+            chosen.append(part)
+            found += len(part)
+            done += size
+            share = max(found / done, 0.05)
+            size = max(int(math.ceil(1.25 * (o.max_tracked - found) / share)), o.max_tracked)
+        return np.concatenate(chosen)[: o.max_tracked] if chosen else cand
+
+    def _within_range(self, cam: FloatArray) -> tuple[np.ndarray, FloatArray]:
+        """Indices and positions of the landmarks within ``max_range`` of ``cam`` (m), in no particular order."""
+        r = self.options.max_range
+        if not np.linalg.norm(cam - self._near_centre) <= _NEAR_MARGIN:
+            self._near_centre = cam.copy()
+            ids = self._tree.query_ball_point(cam, r + _NEAR_MARGIN, return_sorted=False)
+            self._near_ids = np.asarray(ids, dtype=np.int64)
+            self._near_points = self.landmarks[self._near_ids]
+        d = self._near_points - cam
+        inside = np.einsum("ij,ij->i", d, d) <= r * r
+        return self._near_ids[inside], self._near_points[inside]
 
     def _unoccluded(self, cam: FloatArray, idx: np.ndarray) -> np.ndarray:
         """The landmarks ``idx`` that no surface hides from ``cam``."""

@@ -93,6 +93,16 @@ def test_inside_and_signed_distance_match_brute_force(data: tuple[np.ndarray, np
     np.testing.assert_array_equal((sd > 0)[clear], inside_ref[clear])
     capped = poly.signed_distance(q_world, cap=2.0)
     np.testing.assert_allclose(capped, np.clip(sd, -2.0, 2.0), atol=1e-7)
+    # Per-point caps clip exactly; below a per-point floor the result only has to stay below that floor.
+    rng = np.random.default_rng(seed)
+    cap = rng.uniform(0.0, 3.0, len(q_world))
+    floor = rng.uniform(0.0, 3.0, len(q_world))
+    ud = poly.unsigned_distance(q_world, cap=cap, floor=floor)
+    exact = np.minimum(dist_ref, cap)
+    above = exact > floor + 1e-7
+    np.testing.assert_allclose(ud[above], exact[above], atol=1e-7)
+    assert (ud[~above] <= np.maximum(floor[~above], exact[~above]) + 1e-7).all()
+    assert (ud >= exact - 1e-7).all()
 
 
 def test_samples_lie_inside_and_on_the_surface() -> None:

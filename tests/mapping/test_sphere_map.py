@@ -164,11 +164,12 @@ def test_save_then_load_gives_the_same_map_and_the_same_next_update(tmp_path) ->
         for f in dataclasses.fields(a):
             np.testing.assert_array_equal(getattr(a, f.name), getattr(b, f.name))
     nxt = frame(w, camera_pose((0.0, 2.0, 2.0)), stamp=7)
-    m.update(nxt)
-    loaded.update(nxt)
+    reports = [m.update(nxt), loaded.update(nxt)]
     a, b = m.snapshot(), loaded.snapshot()
     for f in dataclasses.fields(a):
         np.testing.assert_array_equal(getattr(a, f.name), getattr(b, f.name))
+    assert len(a.edges) > 0
+    assert [r.edges for r in reports] == [len(a.edges), len(b.edges)]  # the kept edge count matches the graph
 
 
 # --- bad input ---------------------------------------------------------------------------------------

@@ -141,3 +141,36 @@ def test_drift_applies_to_odometry_and_frames_alike():
     expected_cam = drift @ _cam(state.position)
     np.testing.assert_allclose(cam_from_odo.matrix(), expected_cam.matrix(), atol=1e-12)
     assert true_body.is_finite()
+
+
+def _visible_reference(sensor: SparseVioSensor, T_world_cam: RigidTransform) -> np.ndarray:
+    """The tracked-set rule by brute force: every landmark in range, ahead, in the image and unoccluded,
+    longest-tracked first (then the stable priority), at most ``max_tracked``."""
+    o = sensor.options
+    cam = T_world_cam.translation
+    near = np.flatnonzero(np.linalg.norm(sensor.landmarks - cam, axis=1) <= o.max_range)
+    pts_cam = T_world_cam.inverse().apply(sensor.landmarks[near])
+    dist = np.linalg.norm(pts_cam, axis=1)
+    ok = (dist >= o.min_range) & (pts_cam[:, 2] > dist * np.cos(sensor.camera.max_incidence))
+    ok &= sensor.camera.in_fov(pts_cam, o.image_margin)
+    cand = near[ok]
+    cand = cand[~sensor.world.occluded(cam, sensor.landmarks[cand], o.occlusion_tolerance)]
+    start = sensor._track_start[cand]
+    cand = cand[np.lexsort((sensor._priority[cand], np.where(np.isnan(start), np.inf, start)))]
+    return cand[: o.max_tracked]
+
+
+def test_tracked_set_matches_the_brute_force_rule_while_flying_past_occluders():
+    # A textured low wall in front of a textured far wall: most landmarks in view are hidden, so the
+    # sensor needs several ray casts per frame; few max_tracked make the cap bind too.
+    world = _walls(1.0, 1.0)
+    for max_tracked in (15, 250):
+        sensor = SparseVioSensor(world, CAMERA, SensorOptions(max_tracked=max_tracked), seed=3)
+        for k in range(60):
+            pose = _cam([0.0, -6.0 + 0.25 * k, 1.0 + 0.05 * k], yaw=0.3 * np.sin(k / 9))
+            expected = _visible_reference(sensor, pose)
+            frame = sensor.observe(pose, k / 20)
+            tracked = sensor._track_id[sensor._track_id >= 0]
+            np.testing.assert_array_equal(np.sort(sensor._track_id[expected]), np.sort(tracked))
+            assert len(expected) <= max_tracked
+            assert len(frame) <= len(expected)
