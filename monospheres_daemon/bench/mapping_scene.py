@@ -115,8 +115,9 @@ def vio_frames(
     max_range: float = 25.0,
     rate: float = 10.0,
     camera: CameraModel = BENCH_CAMERA,
+    track_loss: float = 0.12,
 ) -> Iterator[VioFrame]:
-    """Frames of tracked landmarks along ``poses``."""
+    """Frames of tracked landmarks along ``poses``; a track is lost with probability ``track_loss`` per frame."""
     rng = np.random.default_rng(seed + 1)
     tree = cKDTree(scene.landmarks)
     box_centre = (scene.box_lo + scene.box_hi) / 2
@@ -132,7 +133,7 @@ def vio_frames(
         boxes = np.asarray(box_tree.query_ball_point(c, max_range + box_reach), dtype=np.int64)
         near = near[~_occluded(c, scene.landmarks[near], scene.box_lo[boxes], scene.box_hi[boxes])]
         visible = set(near.tolist())
-        age = {i: a + 1 for i, a in age.items() if i in visible and rng.random() > 0.12}
+        age = {i: a + 1 for i, a in age.items() if i in visible and rng.random() > track_loss}
         fresh = np.array(sorted(visible - age.keys()), dtype=np.int64)
         if len(age) < tracked and len(fresh):
             for i in rng.choice(fresh, size=min(tracked - len(age), len(fresh)), replace=False).tolist():

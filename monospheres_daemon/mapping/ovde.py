@@ -11,7 +11,12 @@ over the central ``image_fraction`` of the image, unprojected through the frame'
   beta locate a point at range d with depth std ``sigma_d ~= sqrt(2) * d * sigma_theta / beta``, and
   the map accepts SLAM points only with ``sigma_d < gamma``;
 * no tracked point (of any quality) lies within ``obstacle_cone_angle`` of its viewing ray;
-* its pixel lies outside the Delaunay triangulation of the real points (those give better depth).
+* its pixel lies outside the Delaunay triangulation of the real points (those give better depth);
+* its ray does not point lower than ``min_elevation`` below the horizon (world frame). The paper's
+  assumption "no point detected in that direction, so it is free" fails on textureless surfaces, and
+  below the camera those are the ones a vehicle lands on: a textureless roof seen from the side let
+  virtual depth open free space through it, and the vehicle descended into it. Free space below the
+  horizon therefore comes only from measured points (ground is usually textured).
 
 Pure rotation adds no free space: all buffered poses share one position, so there is no parallax.
 """
@@ -81,6 +86,11 @@ class VirtualDepth:
             return np.zeros((0, 3))
         x_cam = x_cam[keep]
         x_world = T_world_cam.apply(x_cam)
+        rise = (x_world[:, 2] - T_world_cam.translation[2]) / np.linalg.norm(x_cam, axis=1)
+        level = np.arcsin(np.clip(rise, -1.0, 1.0)) >= o.min_elevation
+        x_cam, x_world = x_cam[level], x_world[level]
+        if len(x_cam) == 0:
+            return np.zeros((0, 3))
         rot = np.array([p.rotation for p in self.poses])  # (K, 3, 3) world <- camera
         pos = np.array([p.translation for p in self.poses])
         x_earlier = np.einsum("kji,vkj->vki", rot, x_world[:, None, :] - pos[None, :, :])  # (V, K, 3) cameras

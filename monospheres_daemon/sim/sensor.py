@@ -141,13 +141,16 @@ class SparseVioSensor:
         if self._tree is None:
             return np.zeros(0, dtype=np.int64)
         cam = T_world_cam.translation
-        near, near_points = self._within_range(cam)
-        if len(near) == 0:
-            return near
-        pts_cam = T_world_cam.inverse().apply(near_points)
-        dist = np.linalg.norm(pts_cam, axis=1)
-        ahead = np.flatnonzero((dist >= o.min_range) & (pts_cam[:, 2] > dist * math.cos(self.camera.max_incidence)))
-        cand = near[ahead[self.camera.in_fov(pts_cam[ahead], o.image_margin)]]
+        self._refresh_near(cam)
+        pts_cam = (self._near_points - cam) @ T_world_cam.rotation  # camera frame
+        dist2 = np.einsum("ij,ij->i", pts_cam, pts_cam)
+        dist = np.sqrt(dist2)
+        ahead = np.flatnonzero(
+            (dist2 <= o.max_range**2)
+            & (dist >= o.min_range)
+            & (pts_cam[:, 2] > dist * math.cos(self.camera.max_incidence))
+        )
+        cand = self._near_ids[ahead[self.camera.in_fov(pts_cam[ahead], o.image_margin)]]
         # Longest-tracked first (by start stamp, then priority), then the stable random order of new features.
         start = self._track_start[cand]
         new = np.isnan(start)
@@ -168,17 +171,13 @@ class SparseVioSensor:
             size = max(int(math.ceil(1.25 * (o.max_tracked - found) / share)), o.max_tracked)
         return np.concatenate(chosen)[: o.max_tracked] if chosen else cand
 
-    def _within_range(self, cam: FloatArray) -> tuple[np.ndarray, FloatArray]:
-        """Indices and positions of the landmarks within ``max_range`` of ``cam`` (m), in no particular order."""
-        r = self.options.max_range
+    def _refresh_near(self, cam: FloatArray) -> None:
+        """Keep the landmarks within ``max_range + _NEAR_MARGIN`` of a centre that ``cam`` (m) is near."""
         if not np.linalg.norm(cam - self._near_centre) <= _NEAR_MARGIN:
             self._near_centre = cam.copy()
-            ids = self._tree.query_ball_point(cam, r + _NEAR_MARGIN, return_sorted=False)
+            ids = self._tree.query_ball_point(cam, self.options.max_range + _NEAR_MARGIN, return_sorted=False)
             self._near_ids = np.asarray(ids, dtype=np.int64)
             self._near_points = self.landmarks[self._near_ids]
-        d = self._near_points - cam
-        inside = np.einsum("ij,ij->i", d, d) <= r * r
-        return self._near_ids[inside], self._near_points[inside]
 
     def _unoccluded(self, cam: FloatArray, idx: np.ndarray) -> np.ndarray:
         """The landmarks ``idx`` that no surface hides from ``cam``."""
