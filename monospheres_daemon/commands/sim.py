@@ -37,7 +37,7 @@ from monospheres_daemon.sitl_stack import Operator, SitlStack, StackSpec, Teleme
 
 log = logging.getLogger(__name__)
 
-DEFAULT_WORLD = "small_field"
+DEFAULT_WORLD = "earthquake"
 DEFAULT_DURATION = 180.0
 #: Mission states after which the daemon no longer flies the vehicle.
 FINAL_STATES = frozenset({"landed", "taken_over", "abort"})
