@@ -27,6 +27,7 @@ import zenoh
 from monospheres_daemon import wire
 from monospheres_daemon.config import load_settings
 from monospheres_daemon.options import ConfigError
+from monospheres_daemon.service_notifier import ServiceNotifier
 from monospheres_daemon.zenoh_config import ADAPTER_CONFIG, load_config
 from vio_adapters.calibration import CalibrationError, CameraCalibration, load_kalibr
 from vio_adapters.openvins_assembler import (
@@ -134,11 +135,19 @@ class OpenVinsAdapter:
         else:
             self.assembler.feed_cloud(topic, msg, now)
 
-    def run(self, stop: threading.Event, supervisor: Supervisor | None = None) -> None:
+    def run(self, stop: threading.Event, supervisor: Supervisor | None = None,
+            notifier: ServiceNotifier | None = None) -> None:
+        """Step until ``stop``; under systemd, READY once started and a WATCHDOG ping from every step."""
+        if notifier is not None:
+            notifier.ready()
         while not stop.is_set():
             self.step(timeout=0.02)
             if supervisor is not None:
                 supervisor.poll(self.clock())
+            if notifier is not None:
+                notifier.watchdog()
+        if notifier is not None:
+            notifier.stopping()
 
     def close(self) -> None:
         for sub in self._subscribers:
@@ -189,7 +198,7 @@ def run(args: argparse.Namespace) -> int:
     adapter = OpenVinsAdapter(session, options, calibration, args.vehicle_id)
     try:
         adapter.start()
-        adapter.run(stop, supervisor)
+        adapter.run(stop, supervisor, ServiceNotifier.from_environment())
     finally:
         supervisor.stop()
         adapter.close()

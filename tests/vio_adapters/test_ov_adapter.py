@@ -168,3 +168,36 @@ def test_replay_of_a_missing_bag_fails_cleanly(tmp_path, calibration_path, free_
     args = parser.parse_args([str(tmp_path / "none.bag"), "--fast", "--calibration", str(calibration_path),
                               "--connect", loopback_endpoint(free_port())])  # fmt: skip
     assert replay.run(args) == 2
+
+
+def test_adapter_tells_systemd_ready_watchdog_and_stopping(calibration, free_port, tmp_path):
+    import socket
+
+    from monospheres_daemon.service_notifier import ServiceNotifier
+
+    path = str(tmp_path / "notify.sock")
+    sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+    sock.bind(path)
+    sock.settimeout(5.0)
+    endpoint = loopback_endpoint(free_port())
+    options = openvins.load_settings().vio
+    try:
+        with zenoh.open(session_config("peer", listen=[endpoint])) as session:
+            adapter = openvins.OpenVinsAdapter(session, options, calibration, "t2")
+            adapter.start()
+            stop = threading.Event()
+            notifier = ServiceNotifier(path, watchdog_usec=200_000)
+            loop = threading.Thread(target=adapter.run, args=(stop, None, notifier))
+            loop.start()
+            messages = [sock.recv(256).decode() for _ in range(2)]
+            stop.set()
+            loop.join()
+            adapter.close()
+            sock.settimeout(0.5)
+            while not messages[-1].startswith("STOPPING"):
+                messages.append(sock.recv(256).decode())
+    finally:
+        sock.close()
+    assert messages[0] == "READY=1"
+    assert messages[1] == "WATCHDOG=1"
+    assert messages[-1] == "STOPPING=1"
