@@ -1,15 +1,18 @@
 """The SITL stack: the SITL vehicle, the simulated VIO adapter and the daemon as three processes on loopback.
 
-:class:`SitlStack` picks free ports, writes the daemon's config for the run (``config/sim.yaml`` with the
-run's ports, world, seed and mission time limit), starts
+:class:`SitlStack` picks free ports, writes the daemon's config for the run (the autopilot's base config with
+the run's ports, world, seed and mission time limit), starts
 
-    monospheres sitl --world W --port AP --control-port CP --truth-port TP          (MAVLink, 127.0.0.1)
+    monospheres sitl --autopilot A --world W --port AP --control-port CP --truth-port TP   (MAVLink, 127.0.0.1)
     python -m vio_adapters.sim --world W --truth-url udpin://127.0.0.1:TP --zenoh-connect tcp/127.0.0.1:ZP
-    monospheres run --config OUT/daemon.yaml --state-dir OUT/state                 (zenoh listen ZP, MAVSDK AP)
+    monospheres run --config OUT/daemon.yaml --state-dir OUT/state                 (zenoh listen ZP, MAVLink AP)
 
-waits for each to be ready, and stops them by PID (SIGTERM, then SIGKILL) when it exits. The observer side
-lives here too: :class:`Operator` is the ground operator on the SITL's control link (true pose, flight mode,
-battery injection, pilot mode switches) and :class:`TelemetryMonitor` subscribes to the daemon's telemetry.
+with the autopilot ``A`` (``px4``: the SITL vehicle as PX4 and the daemon's MAVSDK backend, from
+``config/sim.yaml``; ``ardupilot``: as ArduCopter and the pymavlink backend in GUIDED, from
+``config/ardupilot_sitl.yaml``, EKF origin set by the daemon), waits for each to be ready, and stops them by
+PID (SIGTERM, then SIGKILL) when it exits. The observer side lives here too: :class:`Operator` is the ground
+operator on the SITL's control link (true pose, flight mode, battery injection, pilot mode switches) and
+:class:`TelemetryMonitor` subscribes to the daemon's telemetry.
 Used by ``monospheres sim``, ``monospheres bench daemon`` and the end-to-end tests.
 """
 
@@ -26,7 +29,7 @@ import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 import yaml
@@ -42,6 +45,7 @@ from monospheres_daemon.geometry import ned_to_enu
 from monospheres_daemon.mapping.snapshot import MapSnapshot
 from monospheres_daemon.options import merge_overrides
 from monospheres_daemon.process_group import ProcessGroup, free_port
+from monospheres_daemon.sim.ardupilot_modes import CopterMode
 from monospheres_daemon.sim.px4_modes import Px4Mode, mode_from_custom_mode
 from monospheres_daemon.zenoh_config import loopback_endpoint, session_config
 
@@ -49,6 +53,9 @@ log = logging.getLogger(__name__)
 mav = mavutil.mavlink
 
 SIM_CONFIG = CONFIG_DIR / "sim.yaml"
+Autopilot = Literal["px4", "ardupilot"]
+#: The daemon's base config per autopilot the SITL vehicle speaks as.
+SITL_CONFIGS: dict[str, Path] = {"px4": SIM_CONFIG, "ardupilot": CONFIG_DIR / "ardupilot_sitl.yaml"}
 #: PX4's MAV_CMD for battery injection understood by the project's SITL on its control link.
 BATTERY_RESET = 42651
 
@@ -75,16 +82,19 @@ class StackPorts:
 
 @dataclass(frozen=True)
 class StackSpec:
-    """What to run. ``mission_time_limit`` (s after take-off) sends the vehicle home; ``overrides`` are merged
-    into the daemon's config last; ``sitl_params`` are ``NAME=VALUE`` for ``monospheres sitl --param``;
+    """What to run. ``autopilot`` is what the SITL vehicle speaks as and the daemon's backend; ``base_config``
+    (default: ``SITL_CONFIGS[autopilot]``) is the daemon's config before the run's settings;
+    ``mission_time_limit`` (s after take-off) sends the vehicle home; ``overrides`` are merged into the daemon's
+    config last; ``sitl_params`` are ``NAME=VALUE`` for ``monospheres sitl --param`` (the autopilot's names);
     ``sitl_command`` replaces ``monospheres sitl`` (same arguments), e.g. with a probe that logs setpoints."""
 
     world: str
     out_dir: Path
     seed: int = 0
+    autopilot: Autopilot = "px4"
     mission_time_limit: float = 300.0
     vehicle_id: str = wire.DEFAULT_VEHICLE_ID
-    base_config: Path = SIM_CONFIG
+    base_config: Path | None = None
     overrides: Mapping[str, Any] = field(default_factory=dict)
     sitl_params: tuple[str, ...] = ()
     sitl_command: tuple[str, ...] = (sys.executable, "-m", "monospheres_daemon.cli", "sitl")
@@ -94,7 +104,12 @@ class StackSpec:
 
 
 def daemon_config(spec: StackSpec, ports: StackPorts) -> dict[str, Any]:
-    """The daemon's settings file for this run: ``spec.base_config`` with the run's ports, world and limits."""
+    """The daemon's settings file for this run: the base config with the run's backend, ports, world and limits.
+
+    ArduPilot without GPS has no EKF origin, so the daemon sets it (``vehicle.ardupilot.set_ekf_origin``)."""
+    vehicle: dict[str, Any] = {"backend": spec.autopilot, "connection_url": f"udpin://127.0.0.1:{ports.autopilot}"}
+    if spec.autopilot == "ardupilot":
+        vehicle["ardupilot"] = {"set_ekf_origin": True}
     run = {
         "daemon": {
             "vehicle_id": spec.vehicle_id,
@@ -105,11 +120,12 @@ def daemon_config(spec: StackSpec, ports: StackPorts) -> dict[str, Any]:
             "bounds_from_sim_world": True,
             "seed": spec.seed,
         },
-        "vehicle": {"connection_url": f"udpin://127.0.0.1:{ports.autopilot}"},
+        "vehicle": vehicle,
         "mission": {"mission_time_limit": float(spec.mission_time_limit)},
         "sim": {"world": spec.world, "seed": spec.seed},
     }
-    return merge_overrides(merge_overrides(read_yaml(spec.base_config), run), dict(spec.overrides))
+    base = spec.base_config or SITL_CONFIGS[spec.autopilot]
+    return merge_overrides(merge_overrides(read_yaml(base), run), dict(spec.overrides))
 
 
 class SitlStack:
@@ -135,8 +151,8 @@ class SitlStack:
         """Start the SITL vehicle and the VIO adapter and wait until both are up."""
         s, p = self.spec, self.ports
         params = [a for kv in s.sitl_params for a in ("--param", kv)]
-        self.group.start("sitl", [*s.sitl_command, "--world", s.world, "--seed", str(s.seed),
-                                  "--port", str(p.autopilot), "--control-port", str(p.control),
+        self.group.start("sitl", [*s.sitl_command, "--autopilot", s.autopilot, "--world", s.world,
+                                  "--seed", str(s.seed), "--port", str(p.autopilot), "--control-port", str(p.control),
                                   "--truth-port", str(p.truth), *params])
         self.group.wait_ready("sitl", r"SITL vehicle up", s.ready_timeout)
         self.group.start("vio", [sys.executable, "-m", "vio_adapters.sim", "--world", s.world, "--seed", str(s.seed),
@@ -179,12 +195,27 @@ class TruthPoint:
     position: tuple[float, float, float]
 
 
+#: A flight mode as the SITL vehicle's heartbeat names it: PX4 main/sub mode or ArduCopter mode.
+VehicleMode = Px4Mode | CopterMode
+
+
+def heartbeat_mode(autopilot: int, custom_mode: int) -> VehicleMode | None:
+    """The mode of a HEARTBEAT from PX4 or ArduPilot (``custom_mode``); None for unknown modes or autopilots."""
+    if autopilot == mav.MAV_AUTOPILOT_PX4:
+        return mode_from_custom_mode(custom_mode)
+    if autopilot == mav.MAV_AUTOPILOT_ARDUPILOTMEGA:
+        with contextlib.suppress(ValueError):
+            return CopterMode(custom_mode)
+    return None
+
+
 class Operator:
     """The operator on the SITL's control link: the true pose stream, mode, landed state and injections.
 
     The project's SITL takes SET_MESSAGE_INTERVAL per link, so the operator asks for LOCAL_POSITION_NED at
     ``truth_rate`` Hz (its local position is the truth) and HEARTBEAT at ``heartbeat_rate`` Hz (mode changes
-    seen sooner). A reader thread keeps the latest values.
+    seen sooner). A reader thread keeps the latest values. Heartbeats of both flavours are understood:
+    :attr:`mode` is a :class:`Px4Mode` (PX4) or a :class:`CopterMode` (ArduPilot).
     """
 
     def __init__(self, control_port: int, truth_rate: float = 20.0, heartbeat_rate: float = 1.0) -> None:
@@ -194,12 +225,12 @@ class Operator:
         self.heartbeat_rate = heartbeat_rate
         self.trajectory: list[TruthPoint] = []
         self._last_truth = -math.inf
-        self.mode: Px4Mode | None = None
+        self.mode: VehicleMode | None = None
         self.armed = False
-        self.landed_state = 0
+        self.landed_state = mav.MAV_LANDED_STATE_UNDEFINED
         self.battery_percent = math.nan
         self.statustext: list[str] = []
-        self.mode_changes: list[tuple[float, Px4Mode | None]] = []  # (local monotonic s, new mode)
+        self.mode_changes: list[tuple[float, VehicleMode | None]] = []  # (local monotonic s, new mode)
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._read, name="operator", daemon=True)
@@ -222,10 +253,20 @@ class Operator:
         """Inject a battery state of charge (the SITL's MAV_CMD_BATTERY_RESET)."""
         self.command(BATTERY_RESET, 0, percent)
 
-    def set_mode(self, mode: Px4Mode) -> None:
-        """A pilot's mode switch (DO_SET_MODE with PX4 main and sub mode)."""
+    def set_mode(self, mode: VehicleMode) -> None:
+        """A pilot's mode switch (DO_SET_MODE with PX4 main and sub mode, or the ArduCopter mode number)."""
+        if isinstance(mode, CopterMode):
+            self.command(mav.MAV_CMD_DO_SET_MODE, mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, int(mode))
+            return
         main, sub = mode.value
         self.command(mav.MAV_CMD_DO_SET_MODE, mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub)
+
+    def on_ground(self) -> bool:
+        """Landed: EXTENDED_SYS_STATE says on the ground or, without a landed state, the vehicle is disarmed."""
+        with self._lock:
+            if self.landed_state != mav.MAV_LANDED_STATE_UNDEFINED:
+                return self.landed_state == mav.MAV_LANDED_STATE_ON_GROUND
+            return self.mode is not None and not self.armed
 
     def _read(self) -> None:
         requested_at = time.monotonic()
@@ -254,8 +295,8 @@ class Operator:
             p = ned_to_enu(np.array([msg.x, msg.y, msg.z]))
             self.trajectory.append(TruthPoint(msg.time_boot_ms / 1000.0, (float(p[0]), float(p[1]), float(p[2]))))
             self._last_truth = time.monotonic()
-        elif kind == "HEARTBEAT" and msg.autopilot == mav.MAV_AUTOPILOT_PX4:
-            mode = mode_from_custom_mode(msg.custom_mode)
+        elif kind == "HEARTBEAT" and msg.autopilot in (mav.MAV_AUTOPILOT_PX4, mav.MAV_AUTOPILOT_ARDUPILOTMEGA):
+            mode = heartbeat_mode(msg.autopilot, msg.custom_mode)
             if mode != self.mode:
                 self.mode_changes.append((time.monotonic(), mode))
             self.mode = mode

@@ -1,12 +1,13 @@
 """``monospheres sim``: closed-loop exploration in SITL, then a report.
 
-    monospheres sim [--world earthquake] [--duration 300] [--seed 0] [--out runs/sim-earthquake]
+    monospheres sim [--world earthquake] [--duration 300] [--seed 0] [--out runs/sim-earthquake] [--autopilot px4]
 
-Starts the project's SITL vehicle, the simulated VIO adapter and the daemon as three processes talking real
-MAVLink and real zenoh on 127.0.0.1 (free ports chosen per run, see :mod:`monospheres_daemon.sitl_stack`),
-shows a one-line status while the daemon explores for ``--duration`` seconds after take-off (the mission time
-limit), waits until the vehicle has returned and landed, stops every process by PID and writes ``OUT/run.json``
-(the keys of ``monospheres bench explore`` plus ``landed_home_error_m`` and ``final_state``), pictures and
+Starts the project's SITL vehicle (as PX4, or as ArduCopter with ``--autopilot ardupilot``: then the daemon flies
+its ArduPilot backend in GUIDED), the simulated VIO adapter and the daemon as three processes talking real MAVLink
+and real zenoh on 127.0.0.1 (free ports chosen per run, see :mod:`monospheres_daemon.sitl_stack`), shows a
+one-line status while the daemon explores for ``--duration`` seconds after take-off (the mission time limit),
+waits until the vehicle has returned and landed, stops every process by PID and writes ``OUT/run.json`` (the keys
+of ``monospheres bench explore`` plus ``landed_home_error_m``, ``final_state`` and ``autopilot``), pictures and
 ``trajectory.csv`` (the true positions).
 Exit code 0 when the mission ended LANDED without a ground-truth collision, 1 otherwise, 2 on bad options.
 
@@ -51,9 +52,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help=f"exploration time after take-off before going home [s] (default {DEFAULT_DURATION:.0f})")
     parser.add_argument("--seed", type=int, default=0, help="seed of landmarks, disturbances and planning")
     parser.add_argument("--out", type=Path, help="report directory (default runs/sim-<world>-<time>)")
-    parser.add_argument("--autopilot", choices=["px4"], default="px4",
-                        help="autopilot the SITL vehicle imitates (ArduPilot SITL is not available yet)")
-    parser.add_argument("--config", type=Path, help="extra daemon settings merged over config/sim.yaml")
+    parser.add_argument("--autopilot", choices=["px4", "ardupilot"], default="px4",
+                        help="autopilot the SITL vehicle imitates and the daemon's backend (default px4)")
+    parser.add_argument("--config", type=Path,
+                        help="extra daemon settings merged over config/sim.yaml (or config/ardupilot_sitl.yaml)")
     parser.add_argument("--no-progress", action="store_true", help="no status line (logs only)")
 
 
@@ -198,8 +200,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"monospheres sim: {e}", file=sys.stderr)
         return 2
     out = args.out or Path("runs") / f"sim-{world.name}-{time.strftime('%Y%m%d-%H%M%S')}"
-    spec = StackSpec(world=args.world, out_dir=out, seed=args.seed, mission_time_limit=args.duration,
-                     overrides=overrides)
+    spec = StackSpec(world=args.world, out_dir=out, seed=args.seed, autopilot=args.autopilot,
+                     mission_time_limit=args.duration, overrides=overrides)
     flight = Flight(world)
     with SitlStack(spec) as stack:
         log.info("SITL run in %s (logs in %s), ports %s", out, stack.group.log_dir, stack.ports)
@@ -217,6 +219,7 @@ def run(args: argparse.Namespace) -> int:
             fly(stack, monitor, operator, flight, args.duration, progress=not args.no_progress)
             summary, snapshot, stamps, truth = summarise(flight, monitor, operator, settings.mapping.vehicle_radius,
                                                  args.seed)
+            summary["autopilot"] = args.autopilot
         finally:
             stack.stop()
             monitor.close()
