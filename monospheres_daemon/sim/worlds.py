@@ -7,7 +7,7 @@
 - ``earthquake``: collapsed (tilted) houses and rubble, a bus with a textureless roof, thin smooth
   metal rods, and a starting valley between two rows of houses. 70 x 70 m.
 - ``cave``: large branching tunnels (radius 3-4.5 m) in rock. 80 x 80 m.
-- ``rooftops``: blocks of buildings that must be flown over through open space. 70 x 70 m.
+- ``rooftops``: blocks of buildings that must be flown over through open space, textured roofs. 70 x 70 m.
 - ``sparse``: an open field with scattered trees. 80 x 80 m.
 """
 
@@ -119,7 +119,7 @@ def rooftops(rng: np.random.Generator) -> Spec:
                 w = block / n
                 prims.append({"type": "box", "base": _v(cx - block / 2 + w * (i + 0.5), cy, 0.0),
                               "size": _v(w - 0.5, block - rng.uniform(0, 3), rng.uniform(7.0, 16.0)),
-                              "texture": 1.0, "roof_texture": _r(rng.choice([0.3, 0.0]))})
+                              "texture": 1.0, "roof_texture": 0.3})
     # Low walls closing the streets so the way on leads over the roofs.
     for c in centers[:-1]:
         g = c + (block + street) / 2
