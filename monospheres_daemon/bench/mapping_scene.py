@@ -36,7 +36,7 @@ def _path(t: FloatArray, half: float) -> FloatArray:
     return np.stack([half * np.sin(t), half * np.sin(2 * t + 0.5), 2.5 + 0.5 * np.sin(5 * t)], axis=1)
 
 
-def camera_poses(n_frames: int, speed: float = 3.0, rate: float = 10.0, half: float = 90.0) -> list[RigidTransform]:
+def camera_poses(n_frames: int, speed: float = 6.0, rate: float = 10.0, half: float = 140.0) -> list[RigidTransform]:
     """Camera poses along the path at ``speed`` (m/s), ``rate`` frames per second, looking along the path."""
     t = np.linspace(0.0, 2 * np.pi, 20001)
     p = _path(t, half)
@@ -56,11 +56,12 @@ def camera_poses(n_frames: int, speed: float = 3.0, rate: float = 10.0, half: fl
     return poses
 
 
-def generate_scene(seed: int, half: float = 100.0, n_boxes: int = 260, density: float = 4.0) -> Scene:
+def generate_scene(seed: int, half: float = 150.0, n_boxes: int = 585, density: float = 4.0) -> Scene:
     """Boxes kept at least 4 m off the flight path, and landmarks at ``density`` per m^2 (ground: a third).
 
-    At 4 features/m^2 the mean feature spacing (0.5 m) exceeds the default xi (0.3 m), so the map keeps
-    more than 20,000 obstacle points by the end of the 2,000-frame flight.
+    The defaults (300 m square, 585 boxes, 4 features/m^2) with the default flight (6 m/s along a
+    280 m Lissajous figure, tracks lost with probability 0.3 per frame) give the map more than 20,000
+    obstacle points within 2,000 frames: the path keeps entering unseen areas.
     """
     rng = np.random.default_rng(seed)
     path = _path(np.linspace(0, 2 * np.pi, 4000), half - 10.0)
@@ -115,7 +116,7 @@ def vio_frames(
     max_range: float = 25.0,
     rate: float = 10.0,
     camera: CameraModel = BENCH_CAMERA,
-    track_loss: float = 0.12,
+    track_loss: float = 0.3,
 ) -> Iterator[VioFrame]:
     """Frames of tracked landmarks along ``poses``; a track is lost with probability ``track_loss`` per frame."""
     rng = np.random.default_rng(seed + 1)
