@@ -38,7 +38,7 @@ from pymavlink import mavutil
 
 from monospheres_daemon.control.setpoint import Setpoint
 from monospheres_daemon.geometry import ned_to_enu
-from monospheres_daemon.vehicle.interface import VehicleCommandError, VehicleConnectionError, wait_for
+from monospheres_daemon.vehicle.interface import VehicleCommandError, VehicleConnectionError, wait_local_position
 from monospheres_daemon.vehicle.ned import attitude_from_ned, odometry_to_ned, setpoint_to_ned
 from monospheres_daemon.vehicle.options import VehicleOptions
 from monospheres_daemon.vehicle.telemetry import FlightMode, LandedState, VehicleTelemetry
@@ -211,12 +211,7 @@ class ArduPilotVehicle:
         self._t = self._t.updated(self._clock(), connected=False)
 
     async def wait_ready(self, timeout: float) -> VehicleTelemetry:
-        return await wait_for(
-            self,
-            lambda t: t.connected and t.local_position_ok and bool(np.isfinite(t.position).all()),
-            timeout,
-            "a valid local position",
-        )
+        return await wait_local_position(self, timeout)
 
     def telemetry(self) -> VehicleTelemetry:
         return self._t

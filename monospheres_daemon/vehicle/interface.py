@@ -16,6 +16,8 @@ import time
 from collections.abc import Callable
 from typing import Protocol, runtime_checkable
 
+import numpy as np
+
 from monospheres_daemon.control.setpoint import Setpoint
 from monospheres_daemon.vehicle.telemetry import VehicleTelemetry
 from monospheres_daemon.vio import Odometry
@@ -140,3 +142,13 @@ async def wait_for(
                 f"landed {t.landed_state.value}, armed {t.armed}, position {t.position.round(2).tolist()})"
             )
         await asyncio.sleep(poll)
+
+
+async def wait_local_position(vehicle: Vehicle, timeout: float) -> VehicleTelemetry:
+    """Wait until the autopilot is connected and reports a valid, finite local position (VIO: no GPS needed)."""
+    return await wait_for(
+        vehicle,
+        lambda t: t.connected and t.local_position_ok and bool(np.isfinite(t.position).all()),
+        timeout,
+        "a valid local position",
+    )
