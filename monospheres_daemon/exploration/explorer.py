@@ -143,14 +143,38 @@ class Explorer:
         return self._stop(PlanStatus.DONE, "no reachable viewpoint left", cache.dropped, t0, timings)
 
     def plan_home(self, snapshot: MapSnapshot, position: FloatArray, home: FloatArray) -> PlannedPath | None:
-        """Path from ``position`` to ``home`` (both ``(3,)``, m); ``None`` if there is none."""
+        """Path from ``position`` to ``home`` (both ``(3,)``, m); ``None`` if there is none.
+
+        When home itself is outside the free space but within ``cycle.rejoin_distance`` of a reachable
+        free ball, the path goes through that ball and ends with a straight segment to home (the
+        live-cloud check still guards that segment).
+        """
         p = np.asarray(position, dtype=np.float64).reshape(-1)
         h = np.asarray(home, dtype=np.float64).reshape(-1)
         if p.shape != (3,) or h.shape != (3,) or not (np.isfinite(p).all() and np.isfinite(h).all()):
             return None
         graph = self._map(snapshot).graph
         search = graph.search(p)
-        return None if search is None else graph.route(search, h)
+        if search is None:
+            return None
+        path = graph.route(search, h)
+        if path is not None or len(search.reachable) == 0:
+            return path
+        # home lies outside the free space (the spheres around the take-off point shrank or were pruned):
+        # fly to the reachable free ball nearest to home, then the last straight metres
+        r = search.reachable
+        offset = h - graph.centers[r]
+        dist = np.linalg.norm(offset, axis=1)
+        gap = dist - graph.free_radii[r]
+        k = int(np.argmin(gap))
+        if gap[k] > self.options.cycle.rejoin_distance:
+            return None
+        edge = graph.centers[r[k]] + offset[k] * (graph.free_radii[r[k]] / max(dist[k], 1e-9))
+        to_edge = graph.route(search, edge)
+        if to_edge is None:
+            return None
+        waypoints = np.vstack([to_edge.waypoints, h[None]])
+        return replace(to_edge, waypoints=waypoints, length=to_edge.length + float(np.linalg.norm(h - edge)))
 
     def path_still_valid(self, snapshot: MapSnapshot, path: PlannedPath, vehicle_radius: float) -> bool:
         """Whether every segment of ``path`` still lies in the free space of ``snapshot``."""

@@ -1,4 +1,5 @@
 import numpy as np
+import pytest
 
 from monospheres_daemon.exploration.explorer import Explorer
 from monospheres_daemon.exploration.options import ExplorationOptions, PlanningCycleOptions
@@ -87,3 +88,15 @@ def test_viewpoints_too_close_to_the_vehicle_are_not_chosen():
     d = cycle.step(snap, np.zeros(3), 0.0, 0.0)
     assert d.viewpoint is not None
     assert np.linalg.norm(d.viewpoint.position) >= cycle.explorer.options.min_viewpoint_distance
+
+
+def test_home_just_outside_free_space_is_reached_by_a_final_straight_segment():
+    cycle = make_cycle(rejoin_distance=3.0)
+    c, r = corridor(20.0, radius=3.0)
+    snap = snapshot_from_spheres(c, r)
+    home = np.array([-3.5, 0.0, 0.0])  # 1.3 m beyond the free ball of the first sphere
+    path = cycle.explorer.plan_home(snap, np.array([18.0, 0, 0]), home)
+    assert path is not None
+    np.testing.assert_allclose(path.waypoints[-1], home)
+    assert path.length == pytest.approx(float(np.linalg.norm(np.diff(path.waypoints, axis=0), axis=1).sum()))
+    assert cycle.explorer.plan_home(snap, np.array([18.0, 0, 0]), np.array([-9.0, 0, 0])) is None  # too far out
