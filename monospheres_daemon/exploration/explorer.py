@@ -129,13 +129,16 @@ class Explorer:
                   (np.arange(len(cache.frontiers)), None, False)]
         blocking = self._blocking if self.options.blocking_enabled else None
         # viewpoints at least min_viewpoint_distance away first (reaching them gives parallax); in tight
-        # spaces where none is valid, also the nearer ones
-        for (anchors, region, local), vehicle in itertools.product(stages, (p, None)):
+        # spaces where none is valid, also the nearer ones; exploration is done only when not even a
+        # viewpoint seeing half the required frontiers is left (a young map in a narrow tunnel has few)
+        strict = self.options
+        relaxed = replace(strict, min_frontiers_per_viewpoint=max(1, strict.min_frontiers_per_viewpoint // 2))
+        for options, (anchors, region, local), vehicle in itertools.product((strict, relaxed), stages, (p, None)):
             if len(anchors) == 0:
                 continue
             t = clock()
             candidates = sample_viewpoints(cache.graph, search, cache.frontiers, cache.frontier_tree, anchors,
-                                           self.options, self.bounds, blocking, self._rng, region, vehicle)
+                                           options, self.bounds, blocking, self._rng, region, vehicle)
             timings["sampling"] = timings.get("sampling", 0.0) + (clock() - t) * 1e3
             plan = self._best(cache, search, candidates, local, timings)
             if plan is not None:

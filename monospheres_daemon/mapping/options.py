@@ -21,8 +21,8 @@ class OvdeOptions:
     new_pose_distance: float = option(0.3, lo=0.01, hi=10.0, unit="m", doc="translation that adds a buffer pose")
     new_pose_angle: float = option(0.785398, lo=0.01, hi=3.1416, unit="rad", doc="rotation that adds a buffer pose")
     min_parallax: float = option(0.07, lo=0.0, hi=1.5, unit="rad", doc="minimal parallax between two poses")
-    min_elevation: float = option(0.0, lo=-1.58, hi=1.58, unit="rad",
-                                  doc="virtual points on rays lower than this below the horizon are not used")
+    min_elevation: float = option(-1.5708, lo=-1.5708, hi=1.5708, unit="rad",
+                                  doc="no virtual points on rays below this elevation (-pi/2: off, as in the paper)")
     obstacle_cone_angle: float = option(
         0.15, lo=0.0, hi=1.0, unit="rad", doc="a tracked point within this angle of the ray vetoes the virtual point"
     )

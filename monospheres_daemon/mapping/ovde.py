@@ -12,11 +12,13 @@ over the central ``image_fraction`` of the image, unprojected through the frame'
   the map accepts SLAM points only with ``sigma_d < gamma``;
 * no tracked point (of any quality) lies within ``obstacle_cone_angle`` of its viewing ray;
 * its pixel lies outside the Delaunay triangulation of the real points (those give better depth);
-* its ray does not point lower than ``min_elevation`` below the horizon (world frame). The paper's
-  assumption "no point detected in that direction, so it is free" fails on textureless surfaces, and
-  below the camera those are the ones a vehicle lands on: a textureless roof seen from the side let
-  virtual depth open free space through it, and the vehicle descended into it. Free space below the
-  horizon therefore comes only from measured points (ground is usually textured).
+* its ray does not point below ``min_elevation`` (world frame; off by default, as in the paper). The
+  paper's assumption "no point detected in that direction, so it is free" fails on textureless
+  surfaces, and below the camera those are the ones a vehicle descends onto: in a world with
+  textureless roofs, virtual depth opened free space through a roof and the vehicle descended into
+  it. ``min_elevation: 0`` takes free space below the horizon from measured points only; it costs
+  exploration where the way on leads downwards (in the cave world it stopped exploration at the
+  start), so it is a switch for environments with textureless roofs or floors.
 
 Pure rotation adds no free space: all buffered poses share one position, so there is no parallax.
 """
