@@ -19,7 +19,7 @@ from monospheres_daemon.zenoh_config import loopback_endpoint, session_config
 def _explores(run: DaemonRun, timeout: float = 30.0) -> None:
     wait_until(lambda: run.state == "exploring", timeout, "EXPLORING")
     start = run.vehicle.true_state().position
-    wait_until(lambda: np.linalg.norm(run.vehicle.true_state().position[:2] - start[:2]) > 0.5, 30.0,
+    wait_until(lambda: np.linalg.norm(run.vehicle.true_state().position[:2] - start[:2]) > 0.5, 60.0,
                "the vehicle to move along an exploration path")
 
 

@@ -127,8 +127,10 @@ def test_full_flight_through_the_vehicle_interface(sitl):
             await wait_for(v, lambda t: abs(t.battery_remaining - 0.15) < 0.011, 8.0, "injected low battery")
 
             await v.land()
-            t = await wait_for(v, lambda t: not t.armed, 15.0, "landing and disarm")
-            assert t.landed_state == LandedState.ON_GROUND
+            # disarm (HEARTBEAT) and on-ground (EXTENDED_SYS_STATE) come in separate messages
+            t = await wait_for(v, lambda t: not t.armed and t.landed_state == LandedState.ON_GROUND, 15.0,
+                               "landing, disarm and the on-ground state")
+            assert t.landed_state == LandedState.ON_GROUND and not t.armed
             assert sitl.sitl.state.position[:2] == pytest.approx(goal[:2], abs=0.3)
         finally:
             await v.close()
