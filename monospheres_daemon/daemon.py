@@ -348,11 +348,7 @@ class Daemon:
     def _safety_check(self, frame: VioFrame) -> None:
         if not self.core.streaming:
             return
-        odom = self.inbox.odometry  # the VIO's own pose: the same frame as the points
-        if odom is not None:
-            verdict = self.pilot.check(frame.positions, self._clock(), odom.T_world_body.translation, odom.velocity)
-        else:
-            verdict = self.pilot.check(frame.positions, self._clock())
+        verdict = self.pilot.check(frame.positions, self._clock())
         if verdict.stopped:
             self._collision_pending = True
             self._abandon = "drop"

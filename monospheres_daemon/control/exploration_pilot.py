@@ -2,9 +2,9 @@
 
 It joins the planner's decisions (paths to viewpoints, home paths) to the 50 Hz setpoint stream and
 applies the safety checks that run at the rate of VIO frames: the predicted trajectory for the next
-``safety_horizon`` seconds against the newest tracked points (``safety_distance``), the vehicle's own
-coasting motion against those and the map's points near it (``coast_safety_distance``) -- a hit
-brakes to a standstill and asks for a replan -- and the exploration bounding box (geofence). A new path is accepted only
+``safety_horizon`` seconds against the newest tracked points (``safety_distance``) and against the
+map's obstacle points near the vehicle (``map_safety_distance``) -- a hit brakes to a standstill and
+asks for a replan -- and against the exploration bounding box (geofence). A new path is accepted only
 if its first metres are clear of the live points and, after a stop, if it was planned after the stop.
 
 Pure: time is passed in; the daemon and the lockstep loop drive the same pilot.
@@ -94,8 +94,7 @@ class ExplorationPilot:
         """Keep the map's obstacle points ``(M, 3)`` near ``position`` for the safety check.
 
         The newest frame tracks a few hundred points spread over everything in view, so close to a
-        wall it may hold none; the map has accumulated them. They guard the coasting check only: the
-        planner already keeps paths ``vehicle_radius`` from them. Points farther than the vehicle can fly
+        wall it may hold none; the map has accumulated them. Points farther than the vehicle can fly
         within the safety horizon are dropped, so the check stays cheap as the map grows.
         """
         pts = np.asarray(obstacle_points, dtype=np.float64).reshape(-1, 3)
@@ -110,27 +109,17 @@ class ExplorationPilot:
         if self.state == PilotState.FOLLOWING:
             self.state = PilotState.IDLE
 
-    def check(self, live_points: FloatArray, now: float, vehicle_position: FloatArray | None = None,
-              vehicle_velocity: FloatArray | None = None) -> SafetyVerdict:
-        """Check the predicted trajectory against the newest tracked points ``(N, 3)`` and the bounds.
-
-        With the vehicle's own position and velocity (world ENU, m and m/s), its straight-line motion
-        until it could have braked is checked too, against the newest points and the map's points near
-        the vehicle (``coast_safety_distance``, only when approaching them): in turns the vehicle lags
-        or overshoots the reference, and the path's preview does not cover where it is.
-        """
+    def check(self, live_points: FloatArray, now: float) -> SafetyVerdict:
+        """Check the predicted trajectory against the newest tracked points ``(N, 3)`` and the bounds."""
         pts = np.asarray(live_points, dtype=np.float64).reshape(-1, 3)
         self._live_points = pts
         o = self.options
         predicted = self.tracker.preview(o.safety_horizon, o.prediction_step)
-        collision = _approach(predicted, pts, o.safety_distance, o.prediction_step)
-        obstacles = np.vstack([pts, self._map_points])
-        if not collision.hit and vehicle_position is not None and vehicle_velocity is not None and len(obstacles):
-            coast = self._coasting(vehicle_position, vehicle_velocity)
-            if len(coast) > 1:
-                drift = _approach(coast, obstacles, o.coast_safety_distance, o.prediction_step)
-                if drift.hit:
-                    collision = drift
+        collision = check_trajectory(predicted, pts, o.safety_distance, o.prediction_step)
+        if not collision.hit and len(self._map_points):
+            on_map = check_trajectory(predicted, self._map_points, o.map_safety_distance, o.prediction_step)
+            if on_map.hit:
+                collision = on_map
         fence = None
         if self.bounds is not None:
             fence = check_geofence(predicted, self.bounds, o.geofence_margin, o.prediction_step)
@@ -142,18 +131,6 @@ class ExplorationPilot:
             self.tracker.clear()
         return SafetyVerdict(collision, fence, hit)
 
-    def _coasting(self, position: FloatArray, velocity: FloatArray) -> FloatArray:
-        """Positions ``(T, 3)`` of the vehicle moving straight on until it could have stopped."""
-        p = np.asarray(position, dtype=np.float64).reshape(3)
-        v = np.asarray(velocity, dtype=np.float64).reshape(3)
-        o = self.options
-        speed = float(np.linalg.norm(v))
-        if not (np.isfinite(p).all() and np.isfinite(v).all()) or speed < 0.3:
-            return p[None]
-        stop_time = speed / o.max_acceleration + 0.3
-        n = int(np.ceil(min(stop_time, o.safety_horizon) / o.prediction_step))
-        return p + v * (o.prediction_step * np.arange(n + 1))[:, None]
-
     def step(self, now: float) -> Setpoint:
         """The setpoint for ``now`` (braking when stopped or idle)."""
         return self.tracker.step(now)
@@ -163,7 +140,7 @@ class ExplorationPilot:
         return self.state == PilotState.FOLLOWING and self.tracker.reached
 
     def _path_clear(self, waypoints: FloatArray) -> bool:
-        if len(self._live_points) == 0:
+        if len(self._live_points) == 0 and len(self._map_points) == 0:
             return True
         try:
             line = Polyline(waypoints)
@@ -173,24 +150,5 @@ class ExplorationPilot:
         start = line.project(self.tracker.setpoint.position)
         reach = min(line.length - start, o.max_speed * o.safety_horizon)
         samples = line.points_at(start + np.linspace(0.0, reach, max(int(reach / 0.25), 1) + 1))
-        return not _approach(samples, self._live_points, o.safety_distance, o.prediction_step).hit
-
-
-#: A trajectory must come this much closer to a point than the vehicle is now for a hit to count (m).
-_APPROACH_MARGIN = 0.05
-
-
-def _approach(samples: FloatArray, points: FloatArray, distance: float, sample_dt: float) -> CollisionVerdict:
-    """:func:`check_trajectory` that counts a hit only if the trajectory approaches the point.
-
-    Hovering or flying level 1.4 m above textured ground keeps ground points within a 1.5 m safety
-    distance without ever closing in on them; only coming closer than the vehicle is now is a threat
-    the live check must stop for (keeping clear of mapped points is the planner's job).
-    """
-    verdict = check_trajectory(samples, points, distance, sample_dt)
-    if not verdict.hit:
-        return verdict
-    here = check_trajectory(samples[:1], points, distance, sample_dt)
-    if verdict.closest_distance < here.closest_distance - _APPROACH_MARGIN:
-        return verdict
-    return CollisionVerdict(False, np.inf, verdict.closest_distance, verdict.point_index, -1, verdict.ignored_points)
+        return not (check_trajectory(samples, self._live_points, o.safety_distance, o.prediction_step).hit
+                    or check_trajectory(samples, self._map_points, o.map_safety_distance, o.prediction_step).hit)

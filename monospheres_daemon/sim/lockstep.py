@@ -198,8 +198,7 @@ class LockstepLoop:
                 frame = self.sensor.observe_state(state)
                 self.counters["frames"] += 1
                 c0 = self._clock()
-                estimate = self.sensor.odometry(state)
-                verdict = self.pilot.check(frame.positions, t, estimate.T_world_body.translation, estimate.velocity)
+                verdict = self.pilot.check(frame.positions, t)
                 self.times.add("safety", (self._clock() - c0) * 1e3)
                 if verdict.stopped:
                     self.counters["collision_stops"] += 1

@@ -66,36 +66,13 @@ def test_preview_follows_the_path_ahead():
     np.testing.assert_allclose(pts[:, 1:], [[0.0, 2.0]] * 31, atol=1e-6)
 
 
-def test_map_points_guard_the_coasting_vehicle_when_the_newest_frame_has_none_nearby():
+def test_map_obstacle_points_stop_when_the_newest_frame_has_none_nearby():
     pilot, t = flying_pilot()
-    sp = pilot.tracker.setpoint
-    wall = np.array([[sp.position[0], 2.5, 2.0], [sp.position[0] + 0.5, 2.5, 2.0]])
-    pilot.update_map(np.vstack([wall, [[sp.position[0] - 40.0, 0.0, 2.0]]]), sp.position)
-    drifting = {"vehicle_position": np.array([sp.position[0], 0.8, 2.0]), "vehicle_velocity": np.array([0.0, 1.5, 0])}
-    verdict = pilot.check(np.zeros((0, 3)), t, **drifting)  # the newest frame tracked nothing there
+    x0 = pilot.tracker.setpoint.position[0]
+    wall = np.array([[x0 + 3.0, 0.0, 2.0], [x0 + 3.0, 0.5, 2.5]])
+    far_away = np.array([[x0 - 40.0, 0.0, 2.0]])
+    pilot.update_map(np.vstack([wall, far_away]), pilot.tracker.setpoint.position)
+    verdict = pilot.check(np.zeros((0, 3)), t)  # the newest frame tracked nothing there
     assert verdict.stopped and verdict.collision.hit
-
-
-def test_hovering_or_level_flight_over_ground_points_does_not_stop():
-    pilot = ExplorationPilot(OPTS, None)
-    pilot.reset(np.array([0.0, 0, 1.4]), np.zeros(3), 0.0)
-    ground = np.array([[x, y, 0.0] for x in np.arange(-3, 10, 0.7) for y in np.arange(-2, 2.1, 0.7)])
-    assert not pilot.check(ground, 0.0).stopped  # hovering 1.4 m above textured ground
-    assert pilot.follow(np.array([[0.0, 0, 1.4], [8.0, 0, 1.4]]), None, planned_at=0.0)
-    t = 0.0
-    for _ in range(100):
-        t += 0.02
-        pilot.step(t)
-        assert not pilot.check(ground, t).stopped
-    assert pilot.tracker.setpoint.position[0] > 0.5
-
-
-def test_a_vehicle_overshooting_its_reference_towards_a_point_is_stopped():
-    pilot, t = flying_pilot()
-    sp = pilot.tracker.setpoint
-    beside = np.array([[sp.position[0], 3.0, 2.0]])  # 3 m to the side of the path: the path is clear
-    assert not pilot.check(beside, t).stopped
-    # but the vehicle itself drifted off the path and flies sideways towards that point at 1.5 m/s
-    verdict = pilot.check(beside, t, vehicle_position=np.array([sp.position[0], 1.0, 2.0]),
-                          vehicle_velocity=np.array([0.0, 1.5, 0.0]))
-    assert verdict.stopped and verdict.collision.hit
+    assert pilot.state == PilotState.STOPPED
+    assert not pilot.follow(STRAIGHT, None, planned_at=t + 1.0)  # a new path through the map points is refused
