@@ -81,7 +81,6 @@ control:
   reaching_distance: 1.0  # goal reached within this distance [m]
   reached_speed: 0.2  # ... and below this speed [m/s]
   safety_distance: 1.5  # predicted trajectory closer than this to a live point stops the vehicle [m]
-  map_safety_distance: 1.0  # predicted trajectory closer than this to a map obstacle point stops [m]
   safety_horizon: 3.0  # how far ahead the trajectory is checked [s]
   prediction_step: 0.1  # time step of the predicted trajectory [s]
   geofence_margin: 1.0  # the trajectory must stay this far inside the exploration box [m]

@@ -385,9 +385,6 @@ class Daemon:
         if reply.summary.skipped:
             self.counters["map_skipped"] += 1
         self.snapshot = reply.snapshot
-        position = self.vehicle.telemetry().position
-        if np.isfinite(position).all():
-            self.pilot.update_map(reply.snapshot.obstacle_points, position)
 
     def _request_plans(self, now: float, decision: ControlDecision, t: VehicleTelemetry, pose: tuple[FloatArray, float]
                        ) -> None:

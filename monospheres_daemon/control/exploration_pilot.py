@@ -1,10 +1,9 @@
 """The exploration pilot: follows planned paths with the tracker and stops for live obstacles.
 
 It joins the planner's decisions (paths to viewpoints, home paths) to the 50 Hz setpoint stream and
-applies the safety checks that run at the rate of VIO frames: the predicted trajectory for the next
-``safety_horizon`` seconds against the newest tracked points (``safety_distance``) and against the
-map's obstacle points near the vehicle (``map_safety_distance``) -- a hit brakes to a standstill and
-asks for a replan -- and against the exploration bounding box (geofence). A new path is accepted only
+applies the two safety checks that run at the rate of VIO frames: the predicted trajectory for the
+next ``safety_horizon`` seconds against the newest tracked points (a hit brakes to a standstill and
+asks for a replan) and against the exploration bounding box (geofence). A new path is accepted only
 if its first metres are clear of the live points and, after a stop, if it was planned after the stop.
 
 Pure: time is passed in; the daemon and the lockstep loop drive the same pilot.
@@ -62,7 +61,6 @@ class ExplorationPilot:
         self.stops = 0
         self.refused_paths = 0
         self._live_points = np.zeros((0, 3))
-        self._map_points = np.zeros((0, 3))
 
     def reset(self, position: FloatArray, velocity: FloatArray | None, yaw: float) -> None:
         """Start from the vehicle's state with no path (hold)."""
@@ -90,19 +88,6 @@ class ExplorationPilot:
         self.state = PilotState.FOLLOWING
         return True
 
-    def update_map(self, obstacle_points: FloatArray, position: FloatArray) -> None:
-        """Keep the map's obstacle points ``(M, 3)`` near ``position`` for the safety check.
-
-        The newest frame tracks a few hundred points spread over everything in view, so close to a
-        wall it may hold none; the map has accumulated them. Points farther than the vehicle can fly
-        within the safety horizon are dropped, so the check stays cheap as the map grows.
-        """
-        pts = np.asarray(obstacle_points, dtype=np.float64).reshape(-1, 3)
-        o = self.options
-        reach = o.max_speed * o.safety_horizon + o.safety_distance + 2.0
-        near = np.linalg.norm(pts - np.asarray(position, dtype=np.float64).reshape(3), axis=1) <= reach
-        self._map_points = pts[near]
-
     def hold(self) -> None:
         """Drop the path and brake to a hold."""
         self.tracker.clear()
@@ -116,10 +101,6 @@ class ExplorationPilot:
         o = self.options
         predicted = self.tracker.preview(o.safety_horizon, o.prediction_step)
         collision = check_trajectory(predicted, pts, o.safety_distance, o.prediction_step)
-        if not collision.hit and len(self._map_points):
-            on_map = check_trajectory(predicted, self._map_points, o.map_safety_distance, o.prediction_step)
-            if on_map.hit:
-                collision = on_map
         fence = None
         if self.bounds is not None:
             fence = check_geofence(predicted, self.bounds, o.geofence_margin, o.prediction_step)
@@ -140,7 +121,8 @@ class ExplorationPilot:
         return self.state == PilotState.FOLLOWING and self.tracker.reached
 
     def _path_clear(self, waypoints: FloatArray) -> bool:
-        if len(self._live_points) == 0 and len(self._map_points) == 0:
+        pts = self._live_points
+        if len(pts) == 0:
             return True
         try:
             line = Polyline(waypoints)
@@ -150,5 +132,4 @@ class ExplorationPilot:
         start = line.project(self.tracker.setpoint.position)
         reach = min(line.length - start, o.max_speed * o.safety_horizon)
         samples = line.points_at(start + np.linspace(0.0, reach, max(int(reach / 0.25), 1) + 1))
-        return not (check_trajectory(samples, self._live_points, o.safety_distance, o.prediction_step).hit
-                    or check_trajectory(samples, self._map_points, o.map_safety_distance, o.prediction_step).hit)
+        return not check_trajectory(samples, pts, o.safety_distance, o.prediction_step).hit

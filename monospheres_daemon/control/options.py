@@ -41,8 +41,6 @@ class ControlOptions:
     reached_speed: float = option(0.2, lo=0.01, hi=5.0, unit="m/s", doc="... and below this speed")
     safety_distance: float = option(1.5, lo=0.0, hi=20.0, unit="m",
                                     doc="predicted trajectory closer than this to a live point stops the vehicle")
-    map_safety_distance: float = option(1.0, lo=0.0, hi=20.0, unit="m",
-                                        doc="predicted trajectory closer than this to a map obstacle point stops")
     safety_horizon: float = option(3.0, lo=0.1, hi=30.0, unit="s", doc="how far ahead the trajectory is checked")
     prediction_step: float = option(0.1, lo=0.005, hi=1.0, unit="s", doc="time step of the predicted trajectory")
     geofence_margin: float = option(1.0, lo=0.0, hi=50.0, unit="m",

@@ -208,7 +208,6 @@ class LockstepLoop:
                 self.times.add("mapping", report.total_ms)
                 self.counters["map_updates"] += 1
                 snapshot = self.map.snapshot()
-                self.pilot.update_map(snapshot.obstacle_points, state.position)
             if k % plan_every == 0:
                 c0 = self._clock()
                 estimate = self.sensor.odometry(state).T_world_body

@@ -64,15 +64,3 @@ def test_preview_follows_the_path_ahead():
     assert pts.shape == (31, 3)
     assert (np.diff(pts[:, 0]) >= -1e-9).all() and pts[-1, 0] > pts[0, 0] + 3.0
     np.testing.assert_allclose(pts[:, 1:], [[0.0, 2.0]] * 31, atol=1e-6)
-
-
-def test_map_obstacle_points_stop_when_the_newest_frame_has_none_nearby():
-    pilot, t = flying_pilot()
-    x0 = pilot.tracker.setpoint.position[0]
-    wall = np.array([[x0 + 3.0, 0.0, 2.0], [x0 + 3.0, 0.5, 2.5]])
-    far_away = np.array([[x0 - 40.0, 0.0, 2.0]])
-    pilot.update_map(np.vstack([wall, far_away]), pilot.tracker.setpoint.position)
-    verdict = pilot.check(np.zeros((0, 3)), t)  # the newest frame tracked nothing there
-    assert verdict.stopped and verdict.collision.hit
-    assert pilot.state == PilotState.STOPPED
-    assert not pilot.follow(STRAIGHT, None, planned_at=t + 1.0)  # a new path through the map points is refused
