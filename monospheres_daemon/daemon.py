@@ -413,7 +413,7 @@ class Daemon:
             self.counters["home_plans"] += 1
             self.home_path_length = reply.path.length if reply.path is not None else math.nan
             if self._follow is PlanKind.HOME and reply.path is not None:
-                self._give_pilot(reply.path.waypoints, None, reply.now, require_clear=False)
+                self._give_pilot(reply.path.waypoints, None, reply.now, require_clear=False, fenced=False)
             return
         assert isinstance(reply, PlanReply)
         self.counters["plans"] += 1
@@ -438,8 +438,8 @@ class Daemon:
             self.pilot.hold()
 
     def _give_pilot(self, waypoints: FloatArray, heading: float | None, planned_at: float,
-                    require_clear: bool = True) -> bool:
-        if not self.pilot.follow(waypoints, heading, planned_at, require_clear):
+                    require_clear: bool = True, fenced: bool = True) -> bool:
+        if not self.pilot.follow(waypoints, heading, planned_at, require_clear, fenced):
             self.counters["refused_paths"] += 1
             return False
         self.path_stamp = planned_at

@@ -61,6 +61,7 @@ class ExplorationPilot:
         self.stops = 0
         self.refused_paths = 0
         self._live_points = np.zeros((0, 3))
+        self._fenced = True
 
     def reset(self, position: FloatArray, velocity: FloatArray | None, yaw: float) -> None:
         """Start from the vehicle's state with no path (hold)."""
@@ -68,13 +69,14 @@ class ExplorationPilot:
         self.state = PilotState.IDLE
 
     def follow(self, waypoints: FloatArray, goal_heading: float | None, planned_at: float,
-               require_clear: bool = True) -> bool:
+               require_clear: bool = True, fenced: bool = True) -> bool:
         """Follow a new path planned at ``planned_at`` (s); returns whether it was accepted.
 
         A path planned before the last stop is refused, and so is one whose first metres pass a live
         point when ``require_clear`` (the caller should drop that goal and plan another). A path home
         has no alternative, so it is followed with ``require_clear=False`` and the live-cloud check
-        stops it if it really runs into something.
+        stops it if it really runs into something; it is also not ``fenced``: its spheres may reach
+        beyond the geofence's margin, and a geofence stop must not keep the vehicle from home.
         """
         stale = self.state == PilotState.STOPPED and planned_at <= self.stopped_at
         if stale or (require_clear and not self._path_clear(waypoints)):
@@ -86,6 +88,7 @@ class ExplorationPilot:
             self.refused_paths += 1
             return False
         self.state = PilotState.FOLLOWING
+        self._fenced = fenced
         return True
 
     def hold(self) -> None:
@@ -102,7 +105,7 @@ class ExplorationPilot:
         predicted = self.tracker.preview(o.safety_horizon, o.prediction_step)
         collision = check_trajectory(predicted, pts, o.safety_distance, o.prediction_step)
         fence = None
-        if self.bounds is not None:
+        if self.bounds is not None and self._fenced:
             fence = check_geofence(predicted, self.bounds, o.geofence_margin, o.prediction_step)
         hit = collision.hit or (fence is not None and fence.breach)
         if hit and self.state == PilotState.FOLLOWING:

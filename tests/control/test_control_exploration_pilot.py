@@ -64,3 +64,10 @@ def test_preview_follows_the_path_ahead():
     assert pts.shape == (31, 3)
     assert (np.diff(pts[:, 0]) >= -1e-9).all() and pts[-1, 0] > pts[0, 0] + 3.0
     np.testing.assert_allclose(pts[:, 1:], [[0.0, 2.0]] * 31, atol=1e-6)
+
+
+def test_home_paths_are_not_stopped_by_the_geofence():
+    pilot = ExplorationPilot(OPTS, Box([-5, -5, 0], [8, 5, 5]))
+    pilot.reset(np.array([0.0, 0, 2]), np.zeros(3), 0.0)
+    assert pilot.follow(STRAIGHT, None, planned_at=0.0, require_clear=False, fenced=False)
+    assert not pilot.check(np.zeros((0, 3)), 0.1).stopped  # leaves the box at x = 7, but it is the way home
