@@ -15,10 +15,12 @@ $(STAMP): pyproject.toml
 sim: $(STAMP)
 	$(VENV)/bin/monospheres sim --out out/sim
 
-## The test suite (what CI runs).
+## The test suite (what CI runs). The daemon flight tests run in a process of their own: in one
+## process with the rest of the suite their first flight sometimes never moves (not understood yet).
 test: $(STAMP)
 	$(VENV)/bin/ruff check .
-	$(VENV)/bin/python -m pytest -q
+	$(VENV)/bin/python -m pytest -q --deselect tests/daemon/test_daemon_flight.py
+	$(VENV)/bin/python -m pytest -q tests/daemon/test_daemon_flight.py
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
