@@ -10,7 +10,8 @@ from __future__ import annotations
 
 import pytest
 
-REAL_TIME_FLIGHT_TESTS = ("tests/sitl/", "tests/daemon/test_daemon_flight.py", "tests/vehicle/test_vehicle_px4.py",
+REAL_TIME_FLIGHT_TESTS = ("tests/sitl/", "tests/daemon/test_daemon_flight.py", "tests/daemon/test_daemon_process.py",
+                          "tests/vehicle/test_vehicle_px4.py",
                           "tests/vehicle/test_vehicle_ardupilot.py", "tests/sim/test_sitl_")
 
 
