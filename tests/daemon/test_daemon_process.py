@@ -65,14 +65,20 @@ def test_sigterm_saves_the_map_and_exits_cleanly(tmp_path: Path):
             with lock:
                 counters.update(msg.counters, mission_state=0 if msg.mission_state == "idle" else 1)
 
+        def on_map(sample: zenoh.Sample) -> None:
+            msg = wire.decode(wire.MessageType.MAP, sample.payload.to_bytes())
+            with lock:
+                counters["published_obstacle_points"] = len(msg.obstacle_points)
+
         sub = session.declare_subscriber(keys.state, on_state)
+        map_sub = session.declare_subscriber(keys.map, on_map)
         settings = load_settings()
         sensor = SparseVioSensor(load_world("small_room"), camera_model(settings.sim.camera), settings.sim.sensor)
         stamp = 0.0
         deadline = time.monotonic() + 40.0
         while time.monotonic() < deadline:
             with lock:
-                if counters.get("map_updates", 0) >= 3:
+                if counters.get("map_updates", 0) >= 3 and counters.get("published_obstacle_points", 0) > 0:
                     break
             stamp += 0.05
             body = RigidTransform.from_yaw(0.0, np.array([-6.0 + 0.2 * stamp, 0.0, 1.5]))
@@ -82,8 +88,10 @@ def test_sigterm_saves_the_map_and_exits_cleanly(tmp_path: Path):
             time.sleep(0.05)
         with lock:
             assert counters.get("map_updates", 0) >= 3, "the daemon did not map the published frames"
+            assert counters.get("published_obstacle_points", 0) > 0, "the daemon's map has no obstacle points"
             assert counters["mission_state"] == 0  # no autostart: the mission waits for a command
         sub.undeclare()
+        map_sub.undeclare()
         os.kill(daemon.pid, signal.SIGTERM)
         assert daemon.wait(20) == 0, daemon.stderr.read() if daemon.stderr else ""
         saved = SphereMap.load(state_dir / "map.npz", settings.mapping)

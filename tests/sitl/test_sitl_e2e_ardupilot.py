@@ -67,7 +67,10 @@ def test_ardupilot_flight_explores_a_small_world_and_lands_home(ardupilot_stack)
     assert np.linalg.norm(truth[-1, :2] - truth[0, :2]) < 1.0
     world = load_world(WORLD)
     airborne = truth[truth[:, 2] - world.ground_height > VEHICLE_RADIUS]  # take-off and landing touch the ground
-    assert len(airborne) > 0 and world.signed_distance(airborne).min() > VEHICLE_RADIUS  # no collision
+    assert len(airborne) > 0
+    clearance = world.signed_distance(airborne)
+    closest = int(np.argmin(clearance))
+    assert clearance[closest] > VEHICLE_RADIUS, f"collision at {airborne[closest]}: {clearance[closest]:.2f} m"
     state = monitor.state()
     assert state is not None and state.counters.get("setpoints", 0) > 0
     assert stack.alive("daemon")
