@@ -46,6 +46,7 @@ exploration:
   blocking_heading: 1.047198  # ... with a heading difference below this [rad]
   blocking_enabled: true  # viewpoint blocking (VPB)
   local_radius: 15.0  # local exploration radius tried first [m]
+  path_margin: 0.0  # path shortcuts keep this much more than the vehicle radius from sphere surfaces [m]
   min_planning_radius: 1.6  # spheres smaller than this are not used [m]
   clearance_weight: 50.0  # w in the edge cost d*(1 + w*s^2)
   clearance_radius: 4.0  # s = max(0, 1 - r/clearance_radius): spheres this large are not penalised [m]

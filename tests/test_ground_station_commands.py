@@ -332,7 +332,7 @@ def test_cli_accepted_refused_and_no_reply(vehicle_session, endpoint, vehicle_id
 
 
 def test_cli_with_a_fixed_zenoh_id_passes_the_peer_allow_list(vehicle_session, endpoint, vehicle_id):
-    station = uuid.uuid4().hex
+    station = "a" + uuid.uuid4().hex[1:]  # zenoh ids have no leading zero
     options = CommandOptions(enabled=True, allowed_peers=(station,))
     with CommandServer(vehicle_session, vehicle_id, options, FakeMission()):
         known = run_cli(vehicle_id, "start", "--zenoh-connect", endpoint, "--zenoh-id", station)
@@ -345,9 +345,11 @@ def test_cli_unreachable_vehicle_and_bad_usage():
     unreachable = run_cli("uav1", "land", "--zenoh-connect", loopback_endpoint(free_port()), "--timeout", "0.5")
     bad_vehicle = run_cli("uav/1", "land")
     bad_id = run_cli("uav1", "land", "--zenoh-id", "not-hex")
+    leading_zero = run_cli("uav1", "land", "--zenoh-id", "0a1b")
     assert unreachable.returncode == 3 and "no reply" in unreachable.stderr
     assert bad_vehicle.returncode == 2 and "invalid vehicle id" in bad_vehicle.stderr
     assert bad_id.returncode == 2 and "--zenoh-id" in bad_id.stderr
+    assert leading_zero.returncode == 2 and "leading zero" in leading_zero.stderr
 
 
 def test_reply_codec_refuses_malformed_replies():

@@ -27,7 +27,7 @@ EXIT_ACCEPTED = 0
 EXIT_REFUSED = 1
 EXIT_USAGE = 2
 EXIT_NO_REPLY = 3
-_ZENOH_ID = re.compile(r"[0-9a-f]{1,32}")
+_ZENOH_ID = re.compile(r"[1-9a-f][0-9a-f]{0,31}")  # zenoh refuses a leading zero
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -106,8 +106,8 @@ def _session_config(args: argparse.Namespace) -> zenoh.Config:
     else:
         conf = session_config(mode="client", listen=(), connect=connect or [DEFAULT_ENDPOINT])
     if args.zenoh_id is not None:
-        if not _ZENOH_ID.fullmatch(args.zenoh_id) or args.zenoh_id.strip("0") == "":
-            raise ValueError(f"--zenoh-id {args.zenoh_id!r}: expected 1 to 32 lowercase hex digits, not all zero")
+        if not _ZENOH_ID.fullmatch(args.zenoh_id):
+            raise ValueError(f"--zenoh-id {args.zenoh_id!r}: expected 1 to 32 lowercase hex digits, no leading zero")
         conf.insert_json5("id", json.dumps(args.zenoh_id))
     return conf
 

@@ -39,6 +39,8 @@ class ExplorationOptions:
                                      doc="... with a heading difference below this")
     blocking_enabled: bool = option(True, doc="viewpoint blocking (VPB)")
     local_radius: float = option(15.0, lo=0.5, hi=1000.0, unit="m", doc="local exploration radius tried first")
+    path_margin: float = option(0.0, lo=0.0, hi=10.0, unit="m",
+                                doc="path shortcuts keep this much more than the vehicle radius from sphere surfaces")
     min_planning_radius: float = option(1.6, lo=0.0, hi=50.0, unit="m", doc="spheres smaller than this are not used")
     clearance_weight: float = option(50.0, lo=0.0, hi=10_000.0, doc="w in the edge cost d*(1 + w*s^2)")
     clearance_radius: float = option(4.0, lo=0.1, hi=100.0, unit="m",

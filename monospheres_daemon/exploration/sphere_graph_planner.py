@@ -105,6 +105,7 @@ class SphereGraph:
         self.centers: FloatArray = centers[usable]
         self.radii: FloatArray = radii[usable]
         self.free_radii: FloatArray = self.radii - vehicle_radius
+        self._shortcut_radii: FloatArray = np.maximum(self.free_radii - options.path_margin, 0.0)
         self.penalty: FloatArray = 1.0 + options.clearance_weight * _clearance(self.radii, options) ** 2
         self.tree = cKDTree(self.centers)
         self._max_free_radius = float(self.free_radii.max()) if len(self.free_radii) else 0.0
@@ -216,7 +217,10 @@ class SphereGraph:
 
         Waypoint ``k`` (1 <= k < len) joins free balls ``spheres[k-1]`` and ``spheres[k]``; a shortcut
         ``i -> j`` is tested against the free balls ``spheres[i-1 .. j-1]``. The next waypoint is always
-        reachable (both lie in one free ball), so the result exists and stays in free space.
+        reachable (both lie in one free ball), so the result exists and stays in free space. A shortcut
+        must also keep ``path_margin`` from the free balls' surfaces: the spheres are bounded by sparse
+        points, and between them a wall can be nearer than the sphere says (most at convex corners, which
+        string pulling would otherwise graze).
         """
         kept = [0]
         i, last = 0, len(waypoints) - 1
@@ -225,7 +229,7 @@ class SphereGraph:
             balls = spheres[max(i - 1, 0): ahead[-1]]
             ok = segments_in_balls(
                 np.repeat(waypoints[i][None], len(ahead), axis=0), waypoints[ahead],
-                self.centers[balls], self.free_radii[balls],
+                self.centers[balls], self._shortcut_radii[balls],
             )
             ok[0] = True
             i = int(ahead[np.flatnonzero(ok)[-1]])

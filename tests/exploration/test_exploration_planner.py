@@ -35,6 +35,17 @@ def test_l_shaped_corridor_path_turns_inside_free_space():
     assert max_free_violation(path.waypoints, c, r, VR) <= 1e-9
 
 
+def test_shortcuts_keep_the_path_margin_from_the_inner_corner():
+    c, r = polyline_corridor([[0, 0, 0], [20, 0, 0], [20, 20, 0]], radius=3.0, spacing=1.5)
+    snap = snapshot_from_spheres(c, r)
+    grazing = plan_path(snap, [0.0, 0, 0], [20.0, 20.0, 0], ExplorationOptions(path_margin=0.0), VR)
+    kept = plan_path(snap, [0.0, 0, 0], [20.0, 20.0, 0], ExplorationOptions(path_margin=0.4), VR)
+    assert grazing is not None and kept is not None
+    assert max_free_violation(grazing.waypoints, c, r, VR + 0.4) > 0.0  # string pulling hugs the corner
+    assert max_free_violation(kept.waypoints, c, r, VR + 0.4) <= 1e-9  # 0.4 m deeper inside the free balls
+    assert grazing.length < kept.length < grazing.length + 1.0
+
+
 def _two_route_map():
     """A short narrow route (r = 1.7) and a 60 % longer wide route (r = 5) between A and B."""
     narrow_c, narrow_r = polyline_corridor([[0, 0, 0], [40, 0, 0]], radius=1.7, spacing=1.2)

@@ -20,10 +20,12 @@ def test_closed_loop_explores_without_collision(small_field_run):
     areas = [a for a in result.record.areas if a == a]
     assert areas[-1] > areas[4] > 0.0  # explored area keeps growing after the first seconds
     assert result.counters["goals"] >= 2
-    assert result.counters["map_updates"] > 100
+    assert result.end_reason in ("time limit", "exploration done")
+    assert result.counters["map_updates"] >= 0.9 * 5.0 * result.sim_seconds  # mapping at 5 Hz throughout
     assert result.explored_volume_m3 > 0.0
     assert result.record.path_length > 5.0
-    assert len(result.trajectory) >= 30
+    period = load_settings().sim.lockstep.metrics_period
+    assert len(result.trajectory) >= int(result.sim_seconds / period) - 1  # one sample per metrics period
 
 
 def test_summary_and_report_files(small_field_run, tmp_path):
