@@ -84,6 +84,8 @@ CHECKPOINT_NAME = "map.npz"
 AUTOSTART_RETRY_S = 5.0
 #: Seconds between vehicle connection attempts.
 CONNECT_RETRY_S = 2.0
+#: A home path ending this close (m) to home is complete, not partial.
+HOME_PATH_END_TOLERANCE_M = 1e-6
 
 
 @runtime_checkable
@@ -175,6 +177,7 @@ class Daemon:
         self._workers_down: set[str] = set()
         self._worker_restarts = 0
         self._follow: PlanKind | None = None
+        self._home_path_ends_home = False  # the pilot's home path is complete (not partial)
         self._flew = False
         self._autostart_gate = RateGate(AUTOSTART_RETRY_S)
         self._setpoint: Setpoint | None = None
@@ -411,9 +414,17 @@ class Daemon:
             return
         if isinstance(reply, HomeReply):
             self.counters["home_plans"] += 1
-            self.home_path_length = reply.path.length if reply.path is not None else math.nan
-            if self._follow is PlanKind.HOME and reply.path is not None:
-                self._give_pilot(reply.path.waypoints, None, reply.now, require_clear=False, fenced=False)
+            known = math.isfinite(self.home_path_length)
+            path = reply.path
+            # a partial path (home is not in the map yet) ends short of home: add the straight rest
+            short = float(np.linalg.norm(self.home - path.waypoints[-1])) if path is not None and \
+                self.home is not None else math.nan
+            self.home_path_length = path.length + short if path is not None else math.nan
+            if known and path is None:
+                self._event(wire.EventLevel.WARNING, "no path home in the map any more")
+            if self._follow is PlanKind.HOME and path is not None and \
+                    self._give_pilot(path.waypoints, None, reply.now, require_clear=False, fenced=False):
+                self._home_path_ends_home = short <= HOME_PATH_END_TOLERANCE_M
             return
         assert isinstance(reply, PlanReply)
         self.counters["plans"] += 1
@@ -511,7 +522,7 @@ class Daemon:
             home_path_length=self.home_path_length,
             exploration_done=self.exploration_done,
             path_stamp=self.path_stamp,
-            path_goal_reached=self.pilot.reached,
+            path_goal_reached=self.pilot.reached and (self._follow is not PlanKind.HOME or self._home_path_ends_home),
             collision_stop=self._collision_pending,
             workers_alive=self.workers_alive,
             worker_restarts=self._worker_restarts,

@@ -216,7 +216,8 @@ class ExplorationService:
             decision = self.cycle.step(request.snapshot, request.position, request.yaw, request.now)
             return PlanReply(decision, self.explorer.blocked_viewpoints)
         if isinstance(request, HomeRequest):
-            return HomeReply(self.explorer.plan_home(request.snapshot, request.position, request.home), request.now)
+            path = self.explorer.plan_home(request.snapshot, request.position, request.home, partial=True)
+            return HomeReply(path, request.now)
         return WorkerError(type(request).__name__, "not an exploration request")
 
 

@@ -145,39 +145,76 @@ class Explorer:
                 return self._finish(plan, t0, timings)
         return self._stop(PlanStatus.DONE, "no reachable viewpoint left", cache.dropped, t0, timings)
 
-    def plan_home(self, snapshot: MapSnapshot, position: FloatArray, home: FloatArray) -> PlannedPath | None:
+    def plan_home(self, snapshot: MapSnapshot, position: FloatArray, home: FloatArray,
+                  fenced: bool = False, partial: bool = False) -> PlannedPath | None:
         """Path from ``position`` to ``home`` (both ``(3,)``, m); ``None`` if there is none.
 
         When home itself is outside the free space but within ``cycle.rejoin_distance`` of a reachable
-        free ball, the path goes through that ball and ends with a straight segment to home (the
-        live-cloud check still guards that segment).
+        free ball, the path goes through that ball and ends with a straight segment to home; likewise,
+        a vehicle outside every free ball but within that distance of one starts with a straight
+        segment into it (the live-cloud check still guards both). ``fenced`` (paths to exploration
+        goals) refuses a path that leaves the goal box's sides or top; home paths ignore the geofence.
+        ``partial``: when home is farther than that from every reachable free ball, the path to the point
+        of the reachable free space nearest to home (it does not end at home; the return makes progress and
+        re-plans as the map grows; after a mapping restart from an old checkpoint, the map can lack the
+        take-off area).
         """
         p = np.asarray(position, dtype=np.float64).reshape(-1)
         h = np.asarray(home, dtype=np.float64).reshape(-1)
         if p.shape != (3,) or h.shape != (3,) or not (np.isfinite(p).all() and np.isfinite(h).all()):
             return None
-        graph = self._map(snapshot).graph
+        path = self._route_home(self._map(snapshot).graph, p, h, partial)
+        if path is None or (fenced and not self._inside_fence(path.waypoints)):
+            return None
+        return path
+
+    def _route_home(self, graph: SphereGraph, p: FloatArray, h: FloatArray, partial: bool) -> PlannedPath | None:
         search = graph.search(p)
-        if search is None:
-            return None
+        outside = search is None
+        if outside:  # the vehicle is in no free ball: start with a straight segment into the nearest one
+            entry = self._ball_point_near(graph, p, np.arange(len(graph)), depth=0.9)
+            search = None if entry is None else graph.search(entry)
+            if search is None:
+                return None
         path = graph.route(search, h)
-        if path is not None or len(search.reachable) == 0:
+        if path is None and len(search.reachable):
+            # home lies outside the free space (the spheres around the take-off point shrank or were
+            # pruned): fly to the reachable free ball nearest to home, then the last straight metres
+            edge = self._ball_point_near(graph, h, search.reachable, reach=np.inf)
+            to_edge = None if edge is None else graph.route(search, edge)
+            if to_edge is not None and np.linalg.norm(h - edge) <= self.options.cycle.rejoin_distance:
+                path = replace(to_edge, waypoints=np.vstack([to_edge.waypoints, h[None]]),
+                               length=to_edge.length + float(np.linalg.norm(h - edge)))
+            elif partial:
+                path = to_edge
+        if path is None or not outside:
             return path
-        # home lies outside the free space (the spheres around the take-off point shrank or were pruned):
-        # fly to the reachable free ball nearest to home, then the last straight metres
-        r = search.reachable
-        offset = h - graph.centers[r]
+        return replace(path, waypoints=np.vstack([p[None], path.waypoints]),
+                       length=path.length + float(np.linalg.norm(path.waypoints[0] - p)))
+
+    def _ball_point_near(self, graph: SphereGraph, q: FloatArray, among: np.ndarray, depth: float = 1.0,
+                         reach: float | None = None) -> FloatArray | None:
+        """The point of the free ball (of graph indices ``among``) nearest to ``q``, at ``depth`` times its
+        radius from its centre towards ``q``; ``None`` if that ball is over ``reach`` (m; default
+        ``cycle.rejoin_distance``) away."""
+        reach = self.options.cycle.rejoin_distance if reach is None else reach
+        offset = q - graph.centers[among]
         dist = np.linalg.norm(offset, axis=1)
-        gap = dist - graph.free_radii[r]
+        gap = dist - graph.free_radii[among]
+        if len(gap) == 0 or gap.min() > reach:
+            return None
         k = int(np.argmin(gap))
-        if gap[k] > self.options.cycle.rejoin_distance:
-            return None
-        edge = graph.centers[r[k]] + offset[k] * (graph.free_radii[r[k]] / max(dist[k], 1e-9))
-        to_edge = graph.route(search, edge)
-        if to_edge is None:
-            return None
-        waypoints = np.vstack([to_edge.waypoints, h[None]])
-        return replace(to_edge, waypoints=waypoints, length=to_edge.length + float(np.linalg.norm(h - edge)))
+        return graph.centers[among[k]] + offset[k] * (depth * graph.free_radii[among[k]] / max(dist[k], 1e-9))
+
+    def _inside_fence(self, waypoints: FloatArray) -> bool:
+        """Whether the waypoints after the start lie within the goal box's sides and top.
+
+        The goal box is the geofence's region; its floor is not fenced (the ground keeps the vehicle up),
+        and a straight segment between two points of a box stays in it.
+        """
+        w = np.asarray(waypoints, dtype=np.float64).reshape(-1, 3)[1:]
+        lo, hi = self.bounds.lo, self.bounds.hi
+        return bool(((w[:, :2] >= lo[:2]) & (w[:, :2] <= hi[:2])).all() and (w[:, 2] <= hi[2]).all())
 
     def path_still_valid(self, snapshot: MapSnapshot, path: PlannedPath, vehicle_radius: float) -> bool:
         """Whether every segment of ``path`` still lies in the free space of ``snapshot``."""
@@ -207,7 +244,7 @@ class Explorer:
                 if scores[k] <= 0.0:
                     break
                 path = cache.graph.route(search, candidates.positions[k])
-                if path is not None:
+                if path is not None and self._inside_fence(path.waypoints):
                     return ExplorationPlan(PlanStatus.GOAL, viewpoint=candidates.viewpoint(int(k)), path=path,
                                            frontiers_seen=int(candidates.frontiers_seen[k]),
                                            candidates=len(candidates), local=local, dropped=cache.dropped)

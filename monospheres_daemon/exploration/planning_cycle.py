@@ -69,7 +69,7 @@ class PlanningCycle:
             return CycleDecision(CycleStatus.HOLD, now, reason="vehicle pose is not finite")
         reached = self._check_reached(p, now)
         if self.goal is not None:
-            path = self.explorer.plan_home(snapshot, p, self.goal.position)
+            path = self.explorer.plan_home(snapshot, p, self.goal.position, fenced=True)
             if path is not None:
                 return CycleDecision(CycleStatus.FOLLOW, now, path, self.goal, reached=reached)
             self.abandon_goal(block=True)

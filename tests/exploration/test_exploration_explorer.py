@@ -121,6 +121,49 @@ def test_plan_home_and_injected_clock():
     assert ex.plan_home(snap, np.array([np.nan, 0, 0]), np.zeros(3)) is None
 
 
+def test_plan_home_from_outside_the_free_space_starts_with_a_straight_rejoin():
+    snap, c, r = _corridor_with_frontiers([([30.0, 4.0, 0], 20)])
+    ex = Explorer(OPTS, BIG, VR)
+    outside = np.array([30.0, 0.0, 4.0])  # 1.8 m above the corridor's free balls (free radius 2.2 m)
+    home = ex.plan_home(snap, outside, np.zeros(3))
+    assert home is not None
+    np.testing.assert_allclose(home.waypoints[[0, -1]], [outside, [0, 0, 0]])
+    assert max_free_violation(home.waypoints[1:], c, r, VR) <= 1e-9  # all but the rejoin segment
+    assert np.linalg.norm(home.waypoints[1] - outside) <= 1.8 + 0.1 * 2.2 + 1e-9  # straight into the nearest ball
+    assert home.length >= np.linalg.norm(outside) - 1e-9
+    far = np.array([30.0, 0.0, 2.2 + OPTS.cycle.rejoin_distance + 0.5])
+    assert ex.plan_home(snap, far, np.zeros(3)) is None
+
+
+def test_partial_home_path_ends_at_the_free_space_nearest_to_an_unmapped_home():
+    snap, c, r = _corridor_with_frontiers([([30.0, 4.0, 0], 20)])
+    ex = Explorer(OPTS, BIG, VR)
+    home = np.array([-10.0, 0.0, 0.0])  # 7.8 m beyond the first free ball (rejoin distance 3 m)
+    assert ex.plan_home(snap, np.array([30.0, 0, 0]), home) is None
+    part = ex.plan_home(snap, np.array([30.0, 0, 0]), home, partial=True)
+    assert part is not None
+    np.testing.assert_allclose(part.waypoints[-1], [-2.2, 0.0, 0.0], atol=1e-9)  # the edge facing home
+    assert max_free_violation(part.waypoints, c, r, VR) <= 1e-9
+    full = ex.plan_home(snap, np.array([30.0, 0, 0]), np.array([-4.0, 0.0, 0.0]), partial=True)
+    np.testing.assert_allclose(full.waypoints[-1], [-4.0, 0.0, 0.0])  # within rejoin distance: ends at home
+
+
+def test_goal_paths_stay_inside_the_fence_sides_and_top():
+    snap, c, r = _corridor_with_frontiers([([30.0, 4.0, 0], 20)])
+    low_top = Box(np.array([-200.0, -200.0, -200.0]), np.array([200.0, 200.0, 0.5]))
+    ex = Explorer(OPTS, low_top, VR)
+    over = ex.plan_home(snap, np.zeros(3), np.array([20.0, 0.0, 1.5]), fenced=True)
+    assert over is None  # its goal is above the fence's top
+    assert ex.plan_home(snap, np.zeros(3), np.array([20.0, 0.0, 1.5])) is not None  # home paths are not fenced
+    below = ex.plan_home(snap, np.zeros(3), np.array([20.0, 0.0, -1.5]), fenced=True)
+    assert below is not None  # the fence has no floor
+    narrow = Box(np.array([-200.0, -0.5, -200.0]), np.array([200.0, 0.5, 200.0]))
+    side = Explorer(OPTS, narrow, VR).plan_home(snap, np.zeros(3), np.array([20.0, 1.5, 0.0]), fenced=True)
+    assert side is None
+    plan = Explorer(OPTS, narrow, VR).plan(snap, np.array([30.0, 0, 0]), 0.0, 0.0)
+    assert plan.path is None or (np.abs(plan.path.waypoints[1:, 1]) <= 0.5).all()
+
+
 def test_malformed_snapshots_are_counted_not_raised():
     snap, c, r = _corridor_with_frontiers([([30.0, 4.0, 0], 20)])
     ex = Explorer(OPTS, BIG, VR)

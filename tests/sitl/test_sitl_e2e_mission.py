@@ -1,8 +1,8 @@
-"""End to end, one shared flight: take off, explore small_room, survive garbage input and a killed mapping worker,
-return home on an injected low battery and land near the take-off point.
+"""End to end: take off, explore small_room, survive garbage input and a killed mapping worker (one shared
+flight), and, in a flight of its own, return home on an injected low battery and land near the take-off point.
 
 SITL vehicle + simulated VIO adapter + daemon (real MAVSDK, real zenoh) as processes on 127.0.0.1.
-The tests run in file order on one module-scoped flight.
+The shared-flight tests run in file order on one module-scoped flight.
 """
 
 import os
@@ -119,7 +119,9 @@ def test_killed_mapping_worker_holds_restarts_and_exploration_resumes(flight):
     assert flight.monitor.wait_for(lambda: flight.counter("map_updates") > updates, 10.0)
 
 
-def test_returns_home_on_low_battery_and_lands_near_the_take_off_point(flight):
+def test_returns_home_on_low_battery_and_lands_near_the_take_off_point(sitl_flight):
+    # a flight of its own: a re-run of a test on the shared flight would find it landed already
+    flight = sitl_flight(overrides={"exploration": {"cycle": {"done_confirmations": 1000}}})
     flight.wait_exploring()
     remaining = EXPLORE_SECONDS - (time.monotonic() - flight.exploring_at)
     if remaining > 0:
@@ -132,5 +134,8 @@ def test_returns_home_on_low_battery_and_lands_near_the_take_off_point(flight):
     flight.wait_state("landed", timeout=90.0)
     stamps, truth = flight.operator.truth()
     assert truth[:, 2].max() > 1.0
-    assert np.linalg.norm(truth[-1, :2] - truth[0, :2]) < 1.0
+    state = flight.monitor.state()
+    assert np.linalg.norm(truth[-1, :2] - truth[0, :2]) < 1.0, (
+        f"landed at {truth[-1]}; counters {state.counters if state else None}; "
+        f"events {flight.monitor.event_texts()[-12:]}")
     assert any("battery" in t.lower() for t in flight.monitor.event_texts())
