@@ -417,13 +417,13 @@ class Daemon:
             known = math.isfinite(self.home_path_length)
             path = reply.path
             # a partial path (home is not in the map yet) ends short of home: add the straight rest
-            short = float(np.linalg.norm(self.home - path.waypoints[-1])) if path is not None and \
-                self.home is not None else math.nan
+            ends = path is not None and self.home is not None
+            short = float(np.linalg.norm(self.home - path.waypoints[-1])) if ends else math.nan
             self.home_path_length = path.length + short if path is not None else math.nan
             if known and path is None:
                 self._event(wire.EventLevel.WARNING, "no path home in the map any more")
-            if self._follow is PlanKind.HOME and path is not None and \
-                    self._give_pilot(path.waypoints, None, reply.now, require_clear=False, fenced=False):
+            follow_home = self._follow is PlanKind.HOME and path is not None
+            if follow_home and self._give_pilot(path.waypoints, None, reply.now, require_clear=False, fenced=False):
                 self._home_path_ends_home = short <= HOME_PATH_END_TOLERANCE_M
             return
         assert isinstance(reply, PlanReply)
