@@ -125,7 +125,8 @@ sim:
   sensor:  # sparse monocular VIO model
     max_range: 30.0  # landmarks farther than this are not tracked [m]
     min_range: 0.3  # landmarks closer than this are not tracked [m]
-    max_tracked: 250  # tracked landmarks per frame (longest-tracked kept)
+    max_tracked: 250  # tracked landmarks per frame (round-robin over the grid, longest-tracked first)
+    feature_grid: 5  # image grid cells per side that share the tracked landmarks
     image_margin: 5.0  # landmarks this close to the border are lost [px]
     min_parallax: 0.05  # ray angle since first seen before a landmark gets a depth [rad]
     pixel_noise: 1.0  # feature noise behind the inverse-depth error [px]

@@ -21,6 +21,7 @@ class SphereGraph:
         self._radii = np.zeros(1024)
         self._adjacency: dict[int, set[int]] = {}
         self._n_edges = 0
+        self._slot_edges: IntArray | None = None  # (E, 2) slot pairs a < b, rebuilt after an edge change
 
     def __len__(self) -> int:
         return len(self.index)
@@ -65,6 +66,8 @@ class SphereGraph:
         for s in np.asarray(slots, dtype=np.int64).tolist():
             nbrs = self._adjacency.pop(s, set())
             self._n_edges -= len(nbrs)
+            if nbrs:
+                self._slot_edges = None
             for n in nbrs:
                 self._adjacency[n].discard(s)
         self.index.remove(slots)
@@ -119,6 +122,8 @@ class SphereGraph:
                 self._adjacency[n].add(slot)
             self._adjacency[slot] = new
             self._n_edges += len(came) - len(gone)
+            if came or gone:
+                self._slot_edges = None
 
     def _stays_connected_without(self, slot: int, via: int | None = None) -> bool:
         """Whether the neighbours of ``slot`` stay connected through their own neighbours once it is gone.
@@ -173,9 +178,10 @@ class SphereGraph:
         ids = self.index.alive_ids()
         lookup = np.full(self.index.size, -1, dtype=np.int64)
         lookup[ids] = np.arange(len(ids))
-        pairs = [(a, b) for a, nbrs in self._adjacency.items() for b in nbrs if a < b]
-        e = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
-        e = lookup[e] if len(e) else e
+        if self._slot_edges is None:
+            pairs = [(a, b) for a, nbrs in self._adjacency.items() for b in nbrs if a < b]
+            self._slot_edges = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
+        e = lookup[self._slot_edges] if len(self._slot_edges) else self._slot_edges.copy()
         e = np.sort(e, axis=1)
         e = e[np.lexsort((e[:, 1], e[:, 0]))] if len(e) else e
         return self.index.positions[ids].copy(), self._radii[ids].copy(), e
@@ -187,3 +193,4 @@ class SphereGraph:
             self._adjacency[int(slots[a])].add(int(slots[b]))
             self._adjacency[int(slots[b])].add(int(slots[a]))
         self._n_edges = sum(len(n) for n in self._adjacency.values()) // 2
+        self._slot_edges = None

@@ -29,7 +29,9 @@ class SensorOptions:
 
     max_range: float = option(30.0, lo=0.5, hi=500.0, unit="m", doc="landmarks farther than this are not tracked")
     min_range: float = option(0.3, lo=0.0, hi=10.0, unit="m", doc="landmarks closer than this are not tracked")
-    max_tracked: int = option(250, lo=1, hi=100_000, doc="tracked landmarks per frame (longest-tracked kept)")
+    max_tracked: int = option(250, lo=1, hi=100_000,
+                              doc="tracked landmarks per frame (round-robin over the grid, longest-tracked first)")
+    feature_grid: int = option(5, lo=1, hi=100, doc="image grid cells per side that share the tracked landmarks")
     image_margin: float = option(5.0, lo=0.0, hi=200.0, unit="px", doc="landmarks this close to the border are lost")
     min_parallax: float = option(0.05, lo=0.0, hi=1.5, unit="rad",
                                  doc="ray angle since first seen before a landmark gets a depth")

@@ -2,8 +2,11 @@
 
 Landmarks are sampled once on textured faces (area x density, Poisson). In each frame the tracked set
 is the landmarks inside the field of view, unoccluded (Embree ray cast) and within range, at most
-``max_tracked`` of them, the longest-tracked first. A tracked landmark gets a depth only after the
-ray from the camera position where its track started and the current ray differ by ``min_parallax``.
+``max_tracked`` of them, taken round-robin over a ``feature_grid`` x ``feature_grid`` image grid with the
+longest-tracked first in each cell (OpenVINS extracts new features in image cells that have few, so a
+surface coming into view gets tracks even while old tracks fill the rest of the image). A tracked
+landmark gets a depth only after the ray from the camera position where its track started and the
+current ray differ by ``min_parallax``.
 Its depth error is Gaussian in inverse depth, ``sigma_rho = pixel_noise / (f * b)`` with ``b`` the
 largest baseline across the ray so far, so the depth std ``d^2 sigma_rho`` grows with distance squared
 and shrinks as parallax accumulates; each track keeps its own noise sample, so an estimate refines
@@ -150,13 +153,15 @@ class SparseVioSensor:
             & (dist >= o.min_range)
             & (pts_cam[:, 2] > dist * math.cos(self.camera.max_incidence))
         )
-        cand = self._near_ids[ahead[self.camera.in_fov(pts_cam[ahead], o.image_margin)]]
-        # Longest-tracked first (by start stamp, then priority), then the stable random order of new features.
-        start = self._track_start[cand]
-        new = np.isnan(start)
-        tracked = cand[~new]
-        tracked = tracked[np.lexsort((self._priority[tracked], start[~new]))]
-        cand = np.concatenate([tracked, self._by_priority[np.sort(self._priority[cand[new]])]])
+        in_image = ahead[self.camera.in_fov(pts_cam[ahead], o.image_margin)]
+        cand = self._near_ids[in_image]
+        # Longest-tracked first (by start stamp, then priority), then the stable random order of new features,
+        # taken round-robin over the image grid cells (as OpenVINS extracts features per grid cell); the
+        # turns are dealt before the occlusion test, which then skips hidden landmarks.
+        start = np.where(np.isnan(self._track_start[cand]), np.inf, self._track_start[cand])
+        order = np.lexsort((self._priority[cand], start))
+        cells = self._grid_cells(pts_cam[in_image[order]])
+        cand = cand[order][np.lexsort((np.arange(len(order)), _rank_within(cells)))]
         # Ray casts in order until max_tracked are visible: the first for the most likely candidates, each
         # further one sized from the share of candidates visible so far.
         chosen: list[np.ndarray] = []
@@ -170,6 +175,14 @@ class SparseVioSensor:
             share = max(found / done, 0.05)
             size = max(int(math.ceil(1.25 * (o.max_tracked - found) / share)), o.max_tracked)
         return np.concatenate(chosen)[: o.max_tracked] if chosen else cand
+
+    def _grid_cells(self, pts_cam: FloatArray) -> np.ndarray:
+        """The ``feature_grid`` x ``feature_grid`` image cell of each camera-frame point (in the image)."""
+        g = self.options.feature_grid
+        uv, _ = self.camera.project(pts_cam)
+        col = np.clip((uv[:, 0] * g / self.camera.width).astype(np.int64), 0, g - 1)
+        row = np.clip((uv[:, 1] * g / self.camera.height).astype(np.int64), 0, g - 1)
+        return row * g + col
 
     def _refresh_near(self, cam: FloatArray) -> None:
         """Keep the landmarks within ``max_range + _NEAR_MARGIN`` of a centre that ``cam`` (m) is near."""
@@ -270,3 +283,14 @@ class SparseVioSensor:
             self._drift_t = self._drift_t + o.drift_position * math.sqrt(dt) * self._drift_rng.standard_normal(3)
         if o.drift_yaw > 0.0:
             self._drift_yaw += o.drift_yaw * math.sqrt(dt) * float(self._drift_rng.standard_normal())
+
+
+def _rank_within(groups: np.ndarray) -> np.ndarray:
+    """For each element, how many earlier elements share its group (0 for the first of each group)."""
+    order = np.argsort(groups, kind="stable")
+    sorted_groups = groups[order]
+    first = np.r_[0, np.flatnonzero(np.diff(sorted_groups)) + 1]
+    counts = np.diff(np.r_[first, len(groups)])
+    rank = np.empty(len(groups), dtype=np.int64)
+    rank[order] = np.arange(len(groups)) - np.repeat(first, counts)
+    return rank

@@ -145,7 +145,8 @@ def test_drift_applies_to_odometry_and_frames_alike():
 
 def _visible_reference(sensor: SparseVioSensor, T_world_cam: RigidTransform) -> np.ndarray:
     """The tracked-set rule by brute force: every landmark in range, ahead, in the image and unoccluded,
-    longest-tracked first (then the stable priority), at most ``max_tracked``."""
+    longest-tracked first (then the stable priority) in each image grid cell, the cells taken in turns
+    (turns are dealt before the occlusion test), at most ``max_tracked``."""
     o = sensor.options
     cam = T_world_cam.translation
     near = np.flatnonzero(np.linalg.norm(sensor.landmarks - cam, axis=1) <= o.max_range)
@@ -154,9 +155,19 @@ def _visible_reference(sensor: SparseVioSensor, T_world_cam: RigidTransform) -> 
     ok = (dist >= o.min_range) & (pts_cam[:, 2] > dist * np.cos(sensor.camera.max_incidence))
     ok &= sensor.camera.in_fov(pts_cam, o.image_margin)
     cand = near[ok]
-    cand = cand[~sensor.world.occluded(cam, sensor.landmarks[cand], o.occlusion_tolerance)]
     start = sensor._track_start[cand]
     cand = cand[np.lexsort((sensor._priority[cand], np.where(np.isnan(start), np.inf, start)))]
+    uv, _ = sensor.camera.project(T_world_cam.inverse().apply(sensor.landmarks[cand]))
+    g = o.feature_grid
+    cell = [min(int(v * g / sensor.camera.height), g - 1) * g + min(int(u * g / sensor.camera.width), g - 1)
+            for u, v in uv]
+    turns: dict[int, int] = {}
+    rank = []
+    for c in cell:
+        rank.append(turns.get(c, 0))
+        turns[c] = rank[-1] + 1
+    cand = cand[np.lexsort((np.arange(len(cand)), rank))]
+    cand = cand[~sensor.world.occluded(cam, sensor.landmarks[cand], o.occlusion_tolerance)]
     return cand[: o.max_tracked]
 
 
@@ -174,3 +185,24 @@ def test_tracked_set_matches_the_brute_force_rule_while_flying_past_occluders():
             np.testing.assert_array_equal(np.sort(sensor._track_id[expected]), np.sort(tracked))
             assert len(expected) <= max_tracked
             assert len(frame) <= len(expected)
+
+
+def test_a_near_surface_gets_tracks_while_a_dense_far_wall_fills_the_view():
+    """The image grid gives a near surface its share of the tracks, which a uniform draw over landmarks
+    (mostly on the far, dense wall) does not."""
+    w = _world(
+        [
+            {"type": "box", "base": [3.0, 6.0, 0.0], "size": [0.3, 10.0, 10.0], "texture": 1.0},
+            {"type": "box", "base": [20.0, 0.0, 0.0], "size": [0.5, 60.0, 10.0], "texture": 4.0},
+        ]
+    )
+
+    def near_tracks(grid: int) -> int:
+        sensor = SparseVioSensor(w, CAMERA, SensorOptions(max_tracked=100, feature_grid=grid), seed=1)
+        tracked = sensor._visible(_cam([0.0, 0.0, 4.0]))
+        assert len(tracked) == 100
+        return int((sensor.landmarks[tracked, 0] < 5.0).sum())
+
+    with_grid, without = near_tracks(5), near_tracks(1)
+    assert with_grid >= 15
+    assert with_grid >= 4 * max(without, 1)
