@@ -104,6 +104,11 @@ class ExplorationPilot:
         o = self.options
         predicted = self.tracker.preview(o.safety_horizon, o.prediction_step)
         collision = check_trajectory(predicted, pts, o.safety_distance, o.prediction_step)
+        if not collision.hit:
+            # The path ahead is clear; the reference's momentum may still carry it elsewhere first.
+            coasting = self.tracker.motion_preview(o.safety_horizon, o.prediction_step)
+            momentum = check_trajectory(coasting, pts, o.safety_distance, o.prediction_step)
+            collision = momentum if momentum.hit else collision
         fence = None
         if self.bounds is not None and self._fenced:
             fence = check_geofence(predicted, self.bounds, o.geofence_margin, o.prediction_step)

@@ -63,7 +63,10 @@ class TrajectoryTracker:
         self._in3 = InputParameter(3)
         self._in1 = InputParameter(1)
         self._traj3 = Trajectory(3)
+        self._scratch3 = Trajectory(3)  # predict()'s rollouts, so _traj3 stays the one being flown
         self._traj1 = Trajectory(1)
+        #: Where in ``_traj3`` the reference is (s); None when it holds no trajectory being flown.
+        self._traj_age: float | None = None
         self._in1.max_velocity = [options.max_yaw_rate]
         self._in1.max_acceleration = [options.max_yaw_acceleration]
         self._in1.max_jerk = [options.max_yaw_jerk]
@@ -85,6 +88,7 @@ class TrajectoryTracker:
             raise ValueError(f"non-finite tracker state: position={p.tolist()} velocity={v.tolist()} yaw={yaw}")
         self._state = _State(p, v, np.zeros(3), float(yaw), 0.0, 0.0)
         self._last_now = None
+        self._traj_age = None
 
     def set_path(self, waypoints: FloatArray, goal_heading: float | None = None) -> None:
         """Follow ``waypoints`` ``(K, 3)`` to the last one, arriving with ``goal_heading`` (rad) if given.
@@ -103,6 +107,7 @@ class TrajectoryTracker:
 
     def clear(self) -> None:
         """Drop the path: the reference brakes to standstill and holds there."""
+        self._traj_age = None
         self._state = dataclasses.replace(self._require_state(), path=None, goal_heading=None, progress=0.0)
 
     def step(self, now: float) -> Setpoint:
@@ -113,7 +118,8 @@ class TrajectoryTracker:
         if self._last_now is None or now > self._last_now:
             self._last_now = now
         if dt > 0.0:
-            self._state = self._advance(state, dt)
+            self._state = self._advance(state, dt, self._traj3)
+            self._traj_age = dt if self._state is not state else None
         return self.setpoint
 
     def brake(self, now: float) -> Setpoint:
@@ -131,7 +137,7 @@ class TrajectoryTracker:
         out = np.empty((n + 1, 3))
         out[0] = state.position
         for k in range(1, n + 1):
-            state = self._advance(state, dt)
+            state = self._advance(state, dt, self._scratch3)
             out[k] = state.position
         return out
 
@@ -150,6 +156,22 @@ class TrajectoryTracker:
         speed = max(float(np.linalg.norm(state.velocity)), _MIN_PROFILE_SPEED)
         out = state.path.points_at(state.progress + speed * dt * np.arange(n + 1))
         out[0] = state.position
+        return out
+
+    def motion_preview(self, horizon_s: float, dt: float) -> FloatArray:
+        """Where the reference's own motion takes it ``(T + 1, 3)`` at times ``0, dt, ..., T dt``.
+
+        Samples the jerk-limited trajectory of the last tick (towards the carrot, or braking), continued at
+        its final velocity. Unlike :meth:`preview` it keeps the momentum: after the path turns, the
+        reference still coasts on before it follows, and that is where it really goes in the next
+        second. Without a trajectory (after reset or clear), the reference stays where it is.
+        """
+        state = self._require_state()
+        n = max(int(math.ceil(horizon_s / dt)), 0) if dt > 0.0 and math.isfinite(horizon_s) else 0
+        out = np.repeat(state.position[None], n + 1, axis=0)
+        if self._traj_age is not None:
+            for k in range(1, n + 1):
+                out[k] = self._traj3.at_time(self._traj_age + k * dt)[0]
         return out
 
     # -------------------------------------------------------------------------------------- properties
@@ -193,7 +215,8 @@ class TrajectoryTracker:
             raise RuntimeError("TrajectoryTracker.reset() must be called before use")
         return self._state
 
-    def _advance(self, state: _State, dt: float) -> _State:
+    def _advance(self, state: _State, dt: float, traj: Trajectory) -> _State:
+        """The state ``dt`` (s) later, ``traj`` receiving the jerk-limited trajectory it is taken from."""
         o = self.options
         path = state.path
         yaw_target = state.yaw
@@ -232,20 +255,20 @@ class TrajectoryTracker:
             inp.control_interface = ControlInterface.Position
             inp.target_position = carrot
             inp.target_velocity = carrot_velocity * self._target_scale(carrot_velocity)
-        if not _calculate(self._otg3, inp, self._traj3):
+        if not _calculate(self._otg3, inp, traj):
             self.errors += 1
             inp.control_interface = ControlInterface.Velocity
             inp.target_velocity = [0.0, 0.0, 0.0]
-            if not _calculate(self._otg3, inp, self._traj3):
+            if not _calculate(self._otg3, inp, traj):
                 # the split limits cannot hold the current state: brake with the full per-axis limits
                 inp.max_velocity = [max(o.max_speed, abs(float(state.velocity[0]))),
                                     max(o.max_speed, abs(float(state.velocity[1]))),
                                     max(o.max_vertical_speed, abs(float(state.velocity[2])))]
                 inp.max_acceleration = [max(o.max_acceleration, abs(float(x))) for x in state.acceleration]
                 inp.max_jerk = [o.max_jerk] * 3
-                if not _calculate(self._otg3, inp, self._traj3):
+                if not _calculate(self._otg3, inp, traj):
                     return state
-        p, v, a = self._traj3.at_time(dt)
+        p, v, a = traj.at_time(dt)
         y = self._in1
         y.current_position = [state.yaw]
         y.current_velocity = [state.yaw_rate]

@@ -1,5 +1,6 @@
 import numpy as np
 
+from monospheres_daemon.control.collision_check import check_trajectory
 from monospheres_daemon.control.exploration_pilot import ExplorationPilot, PilotState
 from monospheres_daemon.control.options import ControlOptions
 from monospheres_daemon.geometry import Box
@@ -71,3 +72,32 @@ def test_home_paths_are_not_stopped_by_the_geofence():
     pilot.reset(np.array([0.0, 0, 2]), np.zeros(3), 0.0)
     assert pilot.follow(STRAIGHT, None, planned_at=0.0, require_clear=False, fenced=False)
     assert not pilot.check(np.zeros((0, 3)), 0.1).stopped  # leaves the box at x = 7, but it is the way home
+
+
+def test_a_point_in_the_way_of_the_momentum_stops_even_if_the_new_path_turns_away_from_it():
+    """After a sharp replan at cruise speed the reference coasts on for a metre or two before it
+    follows the new path: a live point there must stop the vehicle, though the path ahead misses it."""
+    pilot, t = flying_pilot()
+    p0 = pilot.tracker.setpoint.position.copy()
+    assert pilot.tracker.setpoint.velocity[0] > 1.5
+    turn = np.array([p0, p0 + 10.0 * np.array([np.cos(1.0), np.sin(1.0), 0.0])])
+    assert pilot.follow(turn, None, planned_at=t)
+    pilot.step(t + 0.02)
+    point = (p0 + np.array([2.5, -1.0, 0.0]))[None]
+    path_ahead = pilot.tracker.preview(OPTS.safety_horizon, OPTS.prediction_step)
+    assert not check_trajectory(path_ahead, point, OPTS.safety_distance, OPTS.prediction_step).hit
+    coasting = pilot.tracker.motion_preview(OPTS.safety_horizon, OPTS.prediction_step)
+    assert coasting[5, 0] > p0[0] + 0.8  # half a second later it is still well along +x
+    verdict = pilot.check(point, t + 0.02)
+    assert verdict.stopped and verdict.collision.hit and pilot.state == PilotState.STOPPED
+
+
+def test_motion_preview_holds_still_without_a_trajectory_and_follows_the_cruise():
+    pilot = ExplorationPilot(OPTS, None)
+    pilot.reset(np.array([1.0, 2.0, 3.0]), np.zeros(3), 0.0)
+    np.testing.assert_allclose(pilot.tracker.motion_preview(1.0, 0.1), [[1.0, 2.0, 3.0]] * 11)
+    cruising, _ = flying_pilot()
+    ahead = cruising.tracker.motion_preview(1.0, 0.1)
+    speed = np.linalg.norm(cruising.tracker.setpoint.velocity)
+    assert abs((ahead[-1, 0] - ahead[0, 0]) - speed * 1.0) < 0.3
+    np.testing.assert_allclose(ahead[:, 1:], [[0.0, 2.0]] * 11, atol=1e-6)
