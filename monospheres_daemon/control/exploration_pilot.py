@@ -104,11 +104,15 @@ class ExplorationPilot:
         o = self.options
         predicted = self.tracker.preview(o.safety_horizon, o.prediction_step)
         collision = check_trajectory(predicted, pts, o.safety_distance, o.prediction_step)
-        if not collision.hit:
-            # The path ahead is clear; the reference's momentum may still carry it elsewhere first.
+        if not collision.hit and self.state == PilotState.FOLLOWING:
+            # The path ahead is clear; the reference's momentum may still carry it elsewhere first. That
+            # stops the vehicle only where a stop helps: if braking now would come as close, it does not.
             coasting = self.tracker.motion_preview(o.safety_horizon, o.prediction_step)
             momentum = check_trajectory(coasting, pts, o.safety_distance, o.prediction_step)
-            collision = momentum if momentum.hit else collision
+            if momentum.hit:
+                stopping = self.tracker.motion_preview(o.safety_horizon, o.prediction_step, braking=True)
+                if not check_trajectory(stopping, pts, o.safety_distance, o.prediction_step).hit:
+                    collision = momentum
         fence = None
         if self.bounds is not None and self._fenced:
             fence = check_geofence(predicted, self.bounds, o.geofence_margin, o.prediction_step)

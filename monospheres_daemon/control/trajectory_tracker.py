@@ -19,7 +19,7 @@ import dataclasses
 import math
 
 import numpy as np
-from ruckig import ControlInterface, InputParameter, Result, Ruckig, RuckigError, Trajectory
+from ruckig import ControlInterface, InputParameter, Result, Ruckig, RuckigError, Synchronization, Trajectory
 
 from monospheres_daemon.control.heading import desired_heading
 from monospheres_daemon.control.options import ControlOptions
@@ -158,20 +158,27 @@ class TrajectoryTracker:
         out[0] = state.position
         return out
 
-    def motion_preview(self, horizon_s: float, dt: float) -> FloatArray:
+    def motion_preview(self, horizon_s: float, dt: float, braking: bool = False) -> FloatArray:
         """Where the reference's own motion takes it ``(T + 1, 3)`` at times ``0, dt, ..., T dt``.
 
-        Samples the jerk-limited trajectory of the last tick (towards the carrot, or braking), continued at
-        its final velocity. Unlike :meth:`preview` it keeps the momentum: after the path turns, the
-        reference still coasts on before it follows, and that is where it really goes in the next
-        second. Without a trajectory (after reset or clear), the reference stays where it is.
+        Samples the jerk-limited trajectory of the last tick (towards the carrot, or braking) and holds its
+        end (the carrot, on the path). Unlike :meth:`preview` it keeps the momentum: after the path
+        turns, the reference still coasts on before it follows, and that is where it really goes in
+        the next second. Without a trajectory (after reset or clear), the reference stays where it is.
+        ``braking=True``: the trajectory a brake to standstill from now would fly instead.
         """
         state = self._require_state()
         n = max(int(math.ceil(horizon_s / dt)), 0) if dt > 0.0 and math.isfinite(horizon_s) else 0
         out = np.repeat(state.position[None], n + 1, axis=0)
-        if self._traj_age is not None:
+        traj, age = self._traj3, self._traj_age
+        if braking:
+            traj, age = self._scratch3, 0.0
+            if self._advance(dataclasses.replace(state, path=None), dt, traj) is state:
+                return out
+        if age is not None:
+            end = traj.duration
             for k in range(1, n + 1):
-                out[k] = self._traj3.at_time(self._traj_age + k * dt)[0]
+                out[k] = traj.at_time(min(age + k * dt, end))[0]
         return out
 
     # -------------------------------------------------------------------------------------- properties
@@ -249,15 +256,20 @@ class TrajectoryTracker:
         inp.current_acceleration = state.acceleration
         inp.target_acceleration = [0.0, 0.0, 0.0]
         if stop:
+            # Each axis brakes on its own: time-synchronised, an axis whose acceleration is above its small
+            # share would stretch the whole stop (a 1.5 m stop from 2 m/s took 6 s and 4.5 m).
             inp.control_interface = ControlInterface.Velocity
+            inp.synchronization = Synchronization.No
             inp.target_velocity = [0.0, 0.0, 0.0]
         else:
             inp.control_interface = ControlInterface.Position
+            inp.synchronization = Synchronization.Time
             inp.target_position = carrot
             inp.target_velocity = carrot_velocity * self._target_scale(carrot_velocity)
         if not _calculate(self._otg3, inp, traj):
             self.errors += 1
             inp.control_interface = ControlInterface.Velocity
+            inp.synchronization = Synchronization.No
             inp.target_velocity = [0.0, 0.0, 0.0]
             if not _calculate(self._otg3, inp, traj):
                 # the split limits cannot hold the current state: brake with the full per-axis limits

@@ -7,6 +7,8 @@ are removed as in SphereMap (Musil et al. 2022), without disconnecting the graph
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 
 from monospheres_daemon.geometry import FloatArray
@@ -179,8 +181,11 @@ class SphereGraph:
         lookup = np.full(self.index.size, -1, dtype=np.int64)
         lookup[ids] = np.arange(len(ids))
         if self._slot_edges is None:
-            pairs = [(a, b) for a, nbrs in self._adjacency.items() for b in nbrs if a < b]
-            self._slot_edges = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
+            adjacency = self._adjacency
+            counts = np.fromiter(map(len, adjacency.values()), dtype=np.int64, count=len(adjacency))
+            a = np.repeat(np.fromiter(adjacency.keys(), dtype=np.int64, count=len(adjacency)), counts)
+            b = np.fromiter(itertools.chain.from_iterable(adjacency.values()), dtype=np.int64, count=int(counts.sum()))
+            self._slot_edges = np.stack([a, b], axis=1)[a < b]
         e = lookup[self._slot_edges] if len(self._slot_edges) else self._slot_edges.copy()
         e = np.sort(e, axis=1)
         e = e[np.lexsort((e[:, 1], e[:, 0]))] if len(e) else e

@@ -242,7 +242,9 @@ class LockstepLoop:
                 contact = self.world.collides(state.position, self.vehicle_radius)
             if contact:
                 collided = True
-                end_reason = f"collision at t={t:.1f} s"
+                _, texture = self.world.nearest_surface_texture(state.position)
+                kind = "a textureless surface" if texture == 0.0 else f"a surface with {texture:g} features/m2"
+                end_reason = f"collision at t={t:.1f} s with {kind} at {np.round(state.position, 1).tolist()}"
                 record.add(t, state.position, self.world, area=area.area, volume=volume)
                 break
         area.add_snapshot(snapshot)

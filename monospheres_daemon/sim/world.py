@@ -16,6 +16,7 @@ World frame ENU, metres. Ray casting uses Embree through trimesh.
 from __future__ import annotations
 
 import logging
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -116,6 +117,20 @@ class World:
     def collides(self, position: FloatArray, radius: float) -> bool:
         """Whether a ball of ``radius`` (m) at ``position`` touches or penetrates any surface."""
         return bool(self._sdf(np.asarray(position, dtype=np.float64).reshape(1, 3))[0] <= radius)
+
+    def nearest_surface_texture(self, position: FloatArray, rays: int = 2000) -> tuple[float, float]:
+        """``(distance m, texture features/m^2)`` of the nearest face hit by ``rays`` rays cast evenly over the
+        sphere from ``position`` (e.g. what a collision touched: 0 means a textureless surface);
+        ``(inf, nan)`` if no ray hits anything."""
+        k = np.arange(rays) + 0.5
+        polar = np.arccos(1.0 - 2.0 * k / rays)
+        azimuth = math.pi * (1.0 + math.sqrt(5.0)) * k
+        directions = np.stack([np.sin(polar) * np.cos(azimuth), np.sin(polar) * np.sin(azimuth), np.cos(polar)], axis=1)
+        dist, faces = self.raycast(np.asarray(position, dtype=np.float64).reshape(1, 3), directions)
+        best = int(np.argmin(dist))
+        if not math.isfinite(dist[best]):
+            return math.inf, math.nan
+        return float(dist[best]), float(self.face_texture[faces[best]])
 
     def free_space_mask(self, points: FloatArray, radius: float = 0.0) -> BoolArray:
         """Ground-truth free space: points outside every solid and farther than ``radius`` from surfaces."""

@@ -5,7 +5,7 @@
 ``earthquake``, ``cave``, ``rooftops`` and ``sparse`` files are these generators at seed 0.
 
 - ``earthquake``: collapsed (tilted) houses and rubble, a bus with a textureless roof, thin smooth
-  metal rods, and a starting valley between two rows of houses. 70 x 70 m.
+  metal rods, and a starting valley between two rows of houses. 100 x 100 m.
 - ``cave``: large branching tunnels (radius 3-4.5 m) in rock. 80 x 80 m.
 - ``rooftops``: blocks of buildings that must be flown over through open space, textured roofs. 70 x 70 m.
 - ``sparse``: an open field with scattered trees. 80 x 80 m.
@@ -37,12 +37,13 @@ def _far_from(p: np.ndarray, placed: list[np.ndarray], gap: float) -> bool:
 
 
 def earthquake(rng: np.random.Generator) -> Spec:
-    half = 35.0
+    half = 50.0
+    share = (half / 35.0) ** 2  # counts below are per 70 x 70 m, scaled with the area
     prims: list[dict[str, Any]] = [{"type": "ground", "size": _v(2 * half + 10, 2 * half + 10), "texture": 0.5}]
     placed: list[np.ndarray] = []
     # The starting valley: two rows of intact houses along x on both sides of y = 0.
     for side in (-1.0, 1.0):
-        x = -30.0
+        x = -half + 5.0
         while x < -5.0:
             length = rng.uniform(5.0, 8.0)
             prims.append({"type": "box", "base": _v(x + length / 2, side * rng.uniform(6.5, 8.0), 0.0),
@@ -51,7 +52,8 @@ def earthquake(rng: np.random.Generator) -> Spec:
             placed.append(np.array([x + length / 2, side * 7.0]))
             x += length + rng.uniform(1.0, 2.5)
     # Collapsed houses: tilted slabs and boxes scattered over the rest of the area.
-    while len(placed) < 30:
+    houses = len(placed) + round(22 * share)
+    while len(placed) < houses:
         p = rng.uniform(-half + 5, half - 5, 2)
         if p[0] < -3.0 and abs(p[1]) < 13.0 or not _far_from(p, placed, 9.0):
             continue
@@ -60,7 +62,7 @@ def earthquake(rng: np.random.Generator) -> Spec:
                       "yaw": _r(rng.uniform(-math.pi, math.pi)), "pitch": _r(rng.uniform(-0.35, 0.35)),
                       "roll": _r(rng.uniform(-0.35, 0.35)), "texture": 1.0})
     # Rubble.
-    for _ in range(40):
+    for _ in range(round(40 * share)):
         p = rng.uniform(-half + 2, half - 2, 2)
         if p[0] < -3.0 and abs(p[1]) < 4.0:
             continue
@@ -69,7 +71,7 @@ def earthquake(rng: np.random.Generator) -> Spec:
                       "yaw": _r(rng.uniform(-math.pi, math.pi)), "texture": 2.0})
     # The bus at the end of the valley and smooth metal rods sticking out of the rubble.
     prims.append({"type": "bus", "base": _v(2.0, rng.uniform(-2.0, 2.0), 0.0), "yaw": _r(rng.uniform(1.2, 1.9))})
-    for _ in range(12):
+    for _ in range(round(12 * share)):
         p = rng.uniform(-half + 3, half - 3, 2)
         if p[0] < -3.0 and abs(p[1]) < 4.0:
             continue
@@ -77,7 +79,7 @@ def earthquake(rng: np.random.Generator) -> Spec:
         prims.append({"type": "pole", "start": _v(p[0], p[1], 0.0), "end": _v(top[0], top[1], rng.uniform(3.0, 7.0)),
                       "radius": _r(rng.uniform(0.03, 0.08))})
     return {"name": "earthquake", "bounds": {"lo": _v(-half, -half, 0.0), "hi": _v(half, half, 15.0)},
-            "start": {"position": _v(-30.0, 0.0, 1.5), "yaw": 0.0}, "primitives": prims}
+            "start": {"position": _v(-half + 5.0, 0.0, 1.5), "yaw": 0.0}, "primitives": prims}
 
 
 def cave(rng: np.random.Generator) -> Spec:

@@ -74,30 +74,61 @@ def test_home_paths_are_not_stopped_by_the_geofence():
     assert not pilot.check(np.zeros((0, 3)), 0.1).stopped  # leaves the box at x = 7, but it is the way home
 
 
-def test_a_point_in_the_way_of_the_momentum_stops_even_if_the_new_path_turns_away_from_it():
-    """After a sharp replan at cruise speed the reference coasts on for a metre or two before it
-    follows the new path: a live point there must stop the vehicle, though the path ahead misses it."""
+def _turned_at_cruise(angle: float = 0.6) -> tuple[ExplorationPilot, float, np.ndarray]:
+    """A pilot at cruise speed along +x that has just been given a path turning ``angle`` (rad) left."""
     pilot, t = flying_pilot()
     p0 = pilot.tracker.setpoint.position.copy()
     assert pilot.tracker.setpoint.velocity[0] > 1.5
-    turn = np.array([p0, p0 + 10.0 * np.array([np.cos(1.0), np.sin(1.0), 0.0])])
+    turn = np.array([p0, p0 + 10.0 * np.array([np.cos(angle), np.sin(angle), 0.0])])
     assert pilot.follow(turn, None, planned_at=t)
     pilot.step(t + 0.02)
-    point = (p0 + np.array([2.5, -1.0, 0.0]))[None]
+    return pilot, t + 0.02, p0
+
+
+def test_a_point_in_the_way_of_the_momentum_stops_even_if_the_new_path_turns_away_from_it():
+    """After a replan that turns the path at cruise speed the reference overshoots for metres before it
+    follows the new path: a live point there must stop the vehicle, though the path ahead misses it."""
+    pilot, t, p0 = _turned_at_cruise()
+    point = (p0 + np.array([3.5, 0.0, 0.0]))[None]
     path_ahead = pilot.tracker.preview(OPTS.safety_horizon, OPTS.prediction_step)
     assert not check_trajectory(path_ahead, point, OPTS.safety_distance, OPTS.prediction_step).hit
     coasting = pilot.tracker.motion_preview(OPTS.safety_horizon, OPTS.prediction_step)
-    assert coasting[5, 0] > p0[0] + 0.8  # half a second later it is still well along +x
-    verdict = pilot.check(point, t + 0.02)
+    assert coasting[10, 0] > p0[0] + 1.5  # a second later it is still well along +x
+    verdict = pilot.check(point, t)
     assert verdict.stopped and verdict.collision.hit and pilot.state == PilotState.STOPPED
 
 
-def test_motion_preview_holds_still_without_a_trajectory_and_follows_the_cruise():
+def test_the_momentum_does_not_stop_the_vehicle_where_braking_would_come_as_close():
+    pilot, t, p0 = _turned_at_cruise()
+    point = (p0 + np.array([2.5, -0.6, 0.0]))[None]  # braking from 2 m/s ends ~1.45 m on, 1.25 m from it
+    stopping = pilot.tracker.motion_preview(OPTS.safety_horizon, OPTS.prediction_step, braking=True)
+    assert check_trajectory(stopping, point, OPTS.safety_distance, OPTS.prediction_step).hit
+    path_ahead = pilot.tracker.preview(OPTS.safety_horizon, OPTS.prediction_step)
+    assert not check_trajectory(path_ahead, point, OPTS.safety_distance, OPTS.prediction_step).hit
+    coasting = pilot.tracker.motion_preview(OPTS.safety_horizon, OPTS.prediction_step)
+    assert check_trajectory(coasting, point, OPTS.safety_distance, OPTS.prediction_step).hit
+    assert not pilot.check(point, t).stopped
+    assert pilot.state == PilotState.FOLLOWING
+
+
+def test_a_stop_in_a_turn_brakes_within_the_braking_distance():
+    """Each axis brakes on its own: a lateral acceleration left over from the turn must not stretch the stop."""
+    pilot, t, p0 = _turned_at_cruise()
+    v0 = float(np.linalg.norm(pilot.tracker.setpoint.velocity))
+    a, j = OPTS.max_acceleration, OPTS.max_jerk
+    pilot.tracker.brake(t)
+    for _ in range(200):
+        t += 0.02
+        sp = pilot.step(t)
+    assert np.linalg.norm(sp.velocity) < 0.05
+    assert np.linalg.norm(sp.position - p0) <= v0**2 / (2 * a) + v0 * a / (2 * j) + 0.2
+
+
+def test_motion_preview_holds_still_without_a_trajectory_and_ends_at_the_carrot():
     pilot = ExplorationPilot(OPTS, None)
     pilot.reset(np.array([1.0, 2.0, 3.0]), np.zeros(3), 0.0)
     np.testing.assert_allclose(pilot.tracker.motion_preview(1.0, 0.1), [[1.0, 2.0, 3.0]] * 11)
     cruising, _ = flying_pilot()
-    ahead = cruising.tracker.motion_preview(1.0, 0.1)
-    speed = np.linalg.norm(cruising.tracker.setpoint.velocity)
-    assert abs((ahead[-1, 0] - ahead[0, 0]) - speed * 1.0) < 0.3
-    np.testing.assert_allclose(ahead[:, 1:], [[0.0, 2.0]] * 11, atol=1e-6)
+    ahead = cruising.tracker.motion_preview(3.0, 0.1)
+    assert abs((ahead[-1, 0] - ahead[0, 0]) - OPTS.carrot_lookahead) < 0.15
+    np.testing.assert_allclose(ahead[:, 1:], [[0.0, 2.0]] * 31, atol=1e-6)

@@ -37,7 +37,8 @@ def test_paper_worlds_are_paper_sized_and_deterministic():
         spec = generate_world_spec(kind, 0)
         lo, hi = np.array(spec["bounds"]["lo"]), np.array(spec["bounds"]["hi"])
         area = np.prod(hi[:2] - lo[:2])
-        assert 3600 <= area <= 6400
+        # 60-80 m across; earthquake, where the ablations are compared, is 100 m so that 20 min do not cover it
+        assert (area == 10_000) if kind == "earthquake" else (3600 <= area <= 6400)
         assert generate_world_spec(kind, 0) == spec
         assert generate_world_spec(kind, 1) != spec
     cave = generate_world("cave", 0)
@@ -99,3 +100,23 @@ def test_world_file_errors_name_file_and_key(tmp_path: Path, edit, key: str, mes
 def test_unknown_world_name_lists_shipped_worlds():
     with pytest.raises(ConfigError, match="small_room"):
         load_world("no_such_world")
+
+
+def test_nearest_surface_texture_names_what_a_collision_touched():
+    w = world_from_spec(
+        {
+            "name": "t",
+            "bounds": {"lo": [-10.0, -10.0, 0.0], "hi": [10.0, 10.0, 6.0]},
+            "start": {"position": [0.0, 0.0, 2.0], "yaw": 0.0},
+            "primitives": [
+                {"type": "ground", "size": [20.0, 20.0], "texture": 0.5},
+                {"type": "box", "base": [3.0, 0.0, 0.0], "size": [1.0, 4.0, 4.0], "texture": 0.0},
+                {"type": "box", "base": [-3.0, 0.0, 0.0], "size": [1.0, 4.0, 4.0], "texture": 2.0},
+            ],
+        },
+        "test",
+    )
+    distance, texture = w.nearest_surface_texture(np.array([2.2, 0.0, 2.0]))
+    assert texture == 0.0 and abs(distance - 0.3) < 0.02
+    assert w.nearest_surface_texture(np.array([-2.0, 0.0, 2.0]))[1] == 2.0
+    assert w.nearest_surface_texture(np.array([0.0, 0.0, 0.3]))[1] == 0.5
