@@ -5,7 +5,7 @@
 ``earthquake``, ``cave``, ``rooftops`` and ``sparse`` files are these generators at seed 0.
 
 - ``earthquake``: collapsed (tilted) houses and rubble, a bus with a textureless roof, thin smooth
-  metal rods, and a starting valley between two rows of houses. 100 x 100 m.
+  metal rods, and a starting valley between two rows of houses. 140 x 140 m.
 - ``cave``: large branching tunnels (radius 3-4.5 m) in rock. 80 x 80 m.
 - ``rooftops``: blocks of buildings that must be flown over through open space, textured roofs. 70 x 70 m.
 - ``sparse``: an open field with scattered trees. 80 x 80 m.
@@ -37,7 +37,7 @@ def _far_from(p: np.ndarray, placed: list[np.ndarray], gap: float) -> bool:
 
 
 def earthquake(rng: np.random.Generator) -> Spec:
-    half = 50.0
+    half = 70.0
     share = (half / 35.0) ** 2  # counts below are per 70 x 70 m, scaled with the area
     prims: list[dict[str, Any]] = [{"type": "ground", "size": _v(2 * half + 10, 2 * half + 10), "texture": 0.5}]
     placed: list[np.ndarray] = []

@@ -37,8 +37,8 @@ def test_paper_worlds_are_paper_sized_and_deterministic():
         spec = generate_world_spec(kind, 0)
         lo, hi = np.array(spec["bounds"]["lo"]), np.array(spec["bounds"]["hi"])
         area = np.prod(hi[:2] - lo[:2])
-        # 60-80 m across; earthquake, where the ablations are compared, is 100 m so that 20 min do not cover it
-        assert (area == 10_000) if kind == "earthquake" else (3600 <= area <= 6400)
+        # 60-80 m across; earthquake, where the ablations are compared, is 140 m so that 20 min do not cover it
+        assert (area == 19_600) if kind == "earthquake" else (3600 <= area <= 6400)
         assert generate_world_spec(kind, 0) == spec
         assert generate_world_spec(kind, 1) != spec
     cave = generate_world("cave", 0)
