@@ -24,6 +24,9 @@ from monospheres_daemon.control.setpoint import Setpoint
 from monospheres_daemon.control.trajectory_tracker import TrajectoryTracker
 from monospheres_daemon.geometry import Box, FloatArray
 
+#: A momentum hit stops the vehicle if braking instead keeps it at least this much farther from the points (m).
+STOP_GAIN = 0.1
+
 
 class PilotState(enum.Enum):
     IDLE = "idle"  # no path: holding
@@ -106,12 +109,13 @@ class ExplorationPilot:
         collision = check_trajectory(predicted, pts, o.safety_distance, o.prediction_step)
         if not collision.hit and self.state == PilotState.FOLLOWING:
             # The path ahead is clear; the reference's momentum may still carry it elsewhere first. That
-            # stops the vehicle only where a stop helps: if braking now would come as close, it does not.
+            # stops the vehicle only where a stop helps: braking now must keep it clear, or farther away.
             coasting = self.tracker.motion_preview(o.safety_horizon, o.prediction_step)
             momentum = check_trajectory(coasting, pts, o.safety_distance, o.prediction_step)
             if momentum.hit:
                 stopping = self.tracker.motion_preview(o.safety_horizon, o.prediction_step, braking=True)
-                if not check_trajectory(stopping, pts, o.safety_distance, o.prediction_step).hit:
+                brake = check_trajectory(stopping, pts, o.safety_distance, o.prediction_step)
+                if not brake.hit or brake.closest_distance > momentum.closest_distance + STOP_GAIN:
                     collision = momentum
         fence = None
         if self.bounds is not None and self._fenced:

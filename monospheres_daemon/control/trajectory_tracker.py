@@ -33,7 +33,8 @@ _MIN_AXIS_SHARE = 0.25
 _MIN_PROFILE_SPEED = 0.3
 #: A smaller horizontal velocity change (m/s) splits acceleration along the travel direction instead.
 _MIN_VELOCITY_CHANGE = 0.05
-#: ... when braking: the stop follows the direction of motion, so the other axis needs almost nothing.
+#: ... when braking: the stop follows the direction of motion, so the other axis needs almost nothing
+#: (but see ``_brake_limits``: what it needs to undo the acceleration of a turn).
 _BRAKE_AXIS_SHARE = 0.01
 #: Target velocities are kept this fraction inside the per-axis limits (ruckig refuses targets beyond them).
 _TARGET_SLACK = 0.999
@@ -76,17 +77,20 @@ class TrajectoryTracker:
         self.errors = 0
 
     # ----------------------------------------------------------------------------------------- commands
-    def reset(self, position: FloatArray, velocity: FloatArray | None = None, yaw: float = 0.0) -> None:
-        """Start from the vehicle's state (m, m/s, rad) with no path: the reference brakes to a hold.
+    def reset(self, position: FloatArray, velocity: FloatArray | None = None, yaw: float = 0.0,
+              acceleration: FloatArray | None = None) -> None:
+        """Start from the vehicle's state (m, m/s, rad, m/s^2) with no path: the reference brakes to a hold.
 
         Raises:
             ValueError: a non-finite state.
         """
         p = np.asarray(position, dtype=np.float64).reshape(3)
         v = np.zeros(3) if velocity is None else np.asarray(velocity, dtype=np.float64).reshape(3)
-        if not (np.isfinite(p).all() and np.isfinite(v).all() and math.isfinite(yaw)):
-            raise ValueError(f"non-finite tracker state: position={p.tolist()} velocity={v.tolist()} yaw={yaw}")
-        self._state = _State(p, v, np.zeros(3), float(yaw), 0.0, 0.0)
+        a = np.zeros(3) if acceleration is None else np.asarray(acceleration, dtype=np.float64).reshape(3)
+        if not (np.isfinite(p).all() and np.isfinite(v).all() and np.isfinite(a).all() and math.isfinite(yaw)):
+            raise ValueError(f"non-finite tracker state: position={p.tolist()} velocity={v.tolist()} "
+                             f"acceleration={a.tolist()} yaw={yaw}")
+        self._state = _State(p, v, a, float(yaw), 0.0, 0.0)
         self._last_now = None
         self._traj_age = None
 
@@ -245,7 +249,7 @@ class TrajectoryTracker:
             if s_c < path.length:
                 carrot_velocity = self._profile_speed(path, s_c) * path.tangent_at(s_c)
         if stop:
-            self._set_limits(state.velocity, state.velocity, _BRAKE_AXIS_SHARE, o.max_speed)
+            self._brake_limits(state)
         else:
             change = carrot_velocity - state.velocity
             push = change if np.hypot(change[0], change[1]) > _MIN_VELOCITY_CHANGE else carrot - state.position
@@ -327,6 +331,17 @@ class TrajectoryTracker:
         self._in3.max_velocity = [speed * v[0], speed * v[1], min(speed, o.max_vertical_speed)]
         self._in3.max_acceleration = [o.max_acceleration * a[0], o.max_acceleration * a[1], o.max_acceleration]
         self._in3.max_jerk = [o.max_jerk * a[0], o.max_jerk * a[1], o.max_jerk]
+
+    def _brake_limits(self, state: _State) -> None:
+        """Per-axis limits for a stop: split along the velocity, but each horizontal axis gets at least the
+        share of the acceleration it has now, so a turn's acceleration is undone in ``a / j`` (0.5 s) rather
+        than at the 1 % share, which let a stop in a turn drift 1.5 m sideways."""
+        o = self.options
+        self._set_limits(state.velocity, state.velocity, _BRAKE_AXIS_SHARE, o.max_speed)
+        share = np.maximum(_split(state.velocity, _BRAKE_AXIS_SHARE),
+                           np.minimum(np.abs(state.acceleration[:2]) / o.max_acceleration, 1.0))
+        self._in3.max_acceleration = [o.max_acceleration * share[0], o.max_acceleration * share[1], o.max_acceleration]
+        self._in3.max_jerk = [o.max_jerk * share[0], o.max_jerk * share[1], o.max_jerk]
 
     def _target_scale(self, velocity: FloatArray) -> float:
         """Largest factor <= 1 that keeps ``velocity`` within the per-axis velocity limits just set."""

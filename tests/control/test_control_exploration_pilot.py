@@ -98,17 +98,24 @@ def test_a_point_in_the_way_of_the_momentum_stops_even_if_the_new_path_turns_awa
     assert verdict.stopped and verdict.collision.hit and pilot.state == PilotState.STOPPED
 
 
-def test_the_momentum_does_not_stop_the_vehicle_where_braking_would_come_as_close():
+def test_the_momentum_stops_the_vehicle_only_where_braking_keeps_it_farther():
     pilot, t, p0 = _turned_at_cruise()
-    point = (p0 + np.array([2.5, -0.6, 0.0]))[None]  # braking from 2 m/s ends ~1.45 m on, 1.25 m from it
-    stopping = pilot.tracker.motion_preview(OPTS.safety_horizon, OPTS.prediction_step, braking=True)
-    assert check_trajectory(stopping, point, OPTS.safety_distance, OPTS.prediction_step).hit
-    path_ahead = pilot.tracker.preview(OPTS.safety_horizon, OPTS.prediction_step)
-    assert not check_trajectory(path_ahead, point, OPTS.safety_distance, OPTS.prediction_step).hit
-    coasting = pilot.tracker.motion_preview(OPTS.safety_horizon, OPTS.prediction_step)
-    assert check_trajectory(coasting, point, OPTS.safety_distance, OPTS.prediction_step).hit
-    assert not pilot.check(point, t).stopped
-    assert pilot.state == PilotState.FOLLOWING
+    o = OPTS
+    path_ahead = pilot.tracker.preview(o.safety_horizon, o.prediction_step)
+    coasting = pilot.tracker.motion_preview(o.safety_horizon, o.prediction_step)
+    stopping = pilot.tracker.motion_preview(o.safety_horizon, o.prediction_step, braking=True)
+    # beside the first metre, which braking and coasting both fly: a stop would not help
+    beside = (p0 + np.array([1.0, -1.3, 0.0]))[None]
+    # on the coasting line beyond where a brake ends (~1.45 m on): a stop keeps the vehicle away from it
+    beyond = (p0 + np.array([2.5, -0.6, 0.0]))[None]
+    for point in (beside, beyond):
+        assert not check_trajectory(path_ahead, point, o.safety_distance, o.prediction_step).hit
+        assert check_trajectory(coasting, point, o.safety_distance, o.prediction_step).hit
+    near = check_trajectory(stopping, beside, o.safety_distance, o.prediction_step)
+    assert near.hit and near.closest_distance < check_trajectory(coasting, beside, o.safety_distance,
+                                                                 o.prediction_step).closest_distance + 0.1
+    assert not pilot.check(beside, t).stopped and pilot.state == PilotState.FOLLOWING
+    assert pilot.check(beyond, t).stopped and pilot.state == PilotState.STOPPED
 
 
 def test_a_stop_in_a_turn_brakes_within_the_braking_distance():
@@ -132,3 +139,19 @@ def test_motion_preview_holds_still_without_a_trajectory_and_ends_at_the_carrot(
     ahead = cruising.tracker.motion_preview(3.0, 0.1)
     assert abs((ahead[-1, 0] - ahead[0, 0]) - OPTS.carrot_lookahead) < 0.15
     np.testing.assert_allclose(ahead[:, 1:], [[0.0, 2.0]] * 31, atol=1e-6)
+
+
+def test_a_stop_in_the_middle_of_a_turn_does_not_drift_sideways():
+    """Braking along +x while the reference still accelerates sideways (a turn, 1 m/s^2 along +y): the
+    lateral acceleration is undone quickly instead of at the 1 % lateral share of a straight stop."""
+    pilot = ExplorationPilot(OPTS, None)
+    pilot.tracker.reset(np.array([0.0, 0.0, 2.0]), np.array([1.9, 0.0, 0.0]), 0.0, np.array([0.0, 1.0, 0.0]))
+    t = 0.0
+    pilot.tracker.brake(t)
+    for _ in range(300):
+        t += 0.02
+        end = pilot.step(t)
+    assert np.linalg.norm(end.velocity) < 0.05
+    assert abs(end.position[1]) < 0.4  # 0.61 m at the 1 % share
+    a, j = OPTS.max_acceleration, OPTS.max_jerk
+    assert end.position[0] < 1.9**2 / (2 * a) + 1.9 * a / (2 * j) + 0.2
