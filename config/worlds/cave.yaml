@@ -14,25 +14,17 @@ primitives:
   - {type: tunnel, start: [0.88, 25.33, 5.0], end: [-10.78, 33.66, 5.0], radius: 3.63, texture: 2.0}
   - {type: tunnel, start: [-10.78, 33.66, 5.0], end: [-23.55, 25.45, 5.46], radius: 3.58, texture: 2.0}
   - {type: tunnel, start: [-23.55, 25.45, 5.46], end: [-29.9, 11.33, 6.06], radius: 4.03, texture: 2.0}
-  - {type: tunnel, start: [-29.9, 11.33, 6.06], end: [-19.31, 4.72, 6.01], radius: 4.33, texture: 2.0}
-  - {type: tunnel, start: [-19.31, 4.72, 6.01], end: [-8.44, -4.98, 5.29], radius: 3.89, texture: 2.0}
-  - {type: tunnel, start: [-8.44, -4.98, 5.29], end: [-6.83, -16.69, 5.79], radius: 3.13, texture: 2.0}
-  - {type: tunnel, start: [-6.83, -16.69, 5.79], end: [-1.31, -27.25, 7.29], radius: 3.09, texture: 2.0}
-  - {type: tunnel, start: [-1.31, -27.25, 7.29], end: [9.19, -21.77, 5.5], radius: 3.61, texture: 2.0}
-  - {type: tunnel, start: [9.19, -21.77, 5.5], end: [20.66, -26.43, 6.19], radius: 3.3, texture: 2.0}
-  - {type: tunnel, start: [20.66, -26.43, 6.19], end: [29.92, -32.08, 6.71], radius: 4.39, texture: 2.0}
-  - {type: tunnel, start: [9.19, -21.77, 5.5], end: [19.44, -15.4, 5.0], radius: 4.33, texture: 2.0}
-  - {type: tunnel, start: [19.44, -15.4, 5.0], end: [23.53, -1.29, 5.22], radius: 4.21, texture: 2.0}
-  - {type: tunnel, start: [23.53, -1.29, 5.22], end: [30.32, 10.15, 6.49], radius: 3.94, texture: 2.0}
-  - {type: tunnel, start: [30.32, 10.15, 6.49], end: [31.63, 21.23, 6.11], radius: 4.36, texture: 2.0}
-  - {type: tunnel, start: [31.63, 21.23, 6.11], end: [21.6, 22.26, 5.58], radius: 3.12, texture: 2.0}
-  - {type: tunnel, start: [21.6, 22.26, 5.58], end: [7.06, 27.96, 7.35], radius: 3.19, texture: 2.0}
-  - {type: tunnel, start: [7.06, 27.96, 7.35], end: [-6.98, 26.78, 6.73], radius: 4.49, texture: 2.0}
-  - {type: tunnel, start: [-6.98, 26.78, 6.73], end: [-7.02, 10.28, 7.4], radius: 4.44, texture: 2.0}
-  - {type: tunnel, start: [-7.02, 10.28, 7.4], end: [-2.11, -5.88, 6.39], radius: 3.21, texture: 2.0}
-  - {type: tunnel, start: [-2.11, -5.88, 6.39], end: [3.84, -15.52, 5.97], radius: 4.37, texture: 2.0}
-  - {type: tunnel, start: [3.84, -15.52, 5.97], end: [10.81, -24.74, 6.07], radius: 3.79, texture: 2.0}
-  - {type: tunnel, start: [10.81, -24.74, 6.07], end: [26.61, -28.22, 7.99], radius: 3.88, texture: 2.0}
-  - {type: tunnel, start: [26.61, -28.22, 7.99], end: [32.64, -18.36, 8.3], radius: 3.9, texture: 2.0}
-  - {type: tunnel, start: [10.81, -24.74, 6.07], end: [22.48, -31.3, 7.99], radius: 4.46, texture: 2.0}
-  - {type: tunnel, start: [-6.98, 26.78, 6.73], end: [-19.66, 20.25, 7.98], radius: 4.5, texture: 2.0}
+  - {type: tunnel, start: [0.88, 25.33, 5.0], end: [15.32, 33.48, 5.0], radius: 4.24, texture: 2.0}
+  - {type: tunnel, start: [15.32, 33.48, 5.0], end: [21.57, 19.6, 5.0], radius: 4.05, texture: 2.0}
+  - {type: tunnel, start: [21.57, 19.6, 5.0], end: [21.16, 2.69, 5.0], radius: 3.57, texture: 2.0}
+  - {type: tunnel, start: [21.16, 2.69, 5.0], end: [9.23, -0.92, 5.0], radius: 4.29, texture: 2.0}
+  - {type: tunnel, start: [9.23, -0.92, 5.0], end: [-2.93, -4.77, 6.98], radius: 3.47, texture: 2.0}
+  - {type: tunnel, start: [-2.93, -4.77, 6.98], end: [-13.28, -6.58, 7.88], radius: 3.13, texture: 2.0}
+  - {type: tunnel, start: [-13.28, -6.58, 7.88], end: [-8.09, -21.85, 9.54], radius: 3.19, texture: 2.0}
+  - {type: tunnel, start: [-8.09, -21.85, 9.54], end: [6.82, -19.62, 9.53], radius: 3.25, texture: 2.0}
+  - {type: tunnel, start: [6.82, -19.62, 9.53], end: [22.47, -20.71, 9.37], radius: 3.76, texture: 2.0}
+  - {type: tunnel, start: [22.47, -20.71, 9.37], end: [33.79, -17.38, 8.82], radius: 3.63, texture: 2.0}
+  - {type: tunnel, start: [-8.09, -21.85, 9.54], end: [1.94, -32.34, 9.48], radius: 4.35, texture: 2.0}
+  - {type: tunnel, start: [-13.28, -6.58, 7.88], end: [-26.74, -15.34, 8.65], radius: 4.37, texture: 2.0}
+  - {type: tunnel, start: [-26.74, -15.34, 8.65], end: [-33.14, -24.75, 8.99], radius: 4.44, texture: 2.0}
+  - {type: tunnel, start: [21.16, 2.69, 5.0], end: [17.69, -8.01, 5.85], radius: 4.27, texture: 2.0}

@@ -278,7 +278,7 @@ class SignedDistance:
 
     def tunnel_free(self, points: FloatArray) -> FloatArray:
         """``(N, T)`` signed distance to each tunnel's free capsule (negative inside the tunnel)."""
-        return _segment_distance(points, self._tun_a, self._tun_b) - self._tun_r
+        return segment_distance(points, self._tun_a, self._tun_b) - self._tun_r
 
     def _chunk(self, p: FloatArray) -> FloatArray:
         d = np.full(len(p), np.inf)
@@ -300,7 +300,7 @@ class SignedDistance:
         return d
 
 
-def _segment_distance(p: FloatArray, a: FloatArray, b: FloatArray) -> FloatArray:
+def segment_distance(p: FloatArray, a: FloatArray, b: FloatArray) -> FloatArray:
     """``(N, S)`` distances from points to segments ``a -> b``."""
     ba = b - a
     pa = p[:, None, :] - a[None]

@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from monospheres_daemon.sim.primitives import segment_distance
 from monospheres_daemon.sim.world import World, world_from_spec
 
 Spec = dict[str, Any]
@@ -82,24 +83,45 @@ def earthquake(rng: np.random.Generator) -> Spec:
             "start": {"position": _v(-half + 5.0, 0.0, 1.5), "yaw": 0.0}, "primitives": prims}
 
 
+#: Rock (m) kept between a new cave tunnel and every tunnel it does not join: tunnels running side by side
+#: closer than this left knife-edge fins that no sparse VIO can see head-on.
+_MIN_ROCK = 2.0
+
+
+def _rock_between(p: np.ndarray, q: np.ndarray, radius: float,
+                  segments: list[tuple[np.ndarray, np.ndarray, float]]) -> float:
+    """Least rock thickness (m) between the tunnel ``p -> q`` and the tunnels not sharing its start ``p``."""
+    others = [(a, b, r) for a, b, r in segments
+              if min(np.linalg.norm(a - p), np.linalg.norm(b - p)) > 1e-6]
+    if not others:
+        return math.inf
+    a = np.array([o[0] for o in others])
+    b = np.array([o[1] for o in others])
+    r = np.array([o[2] for o in others])
+    axis = p + np.linspace(0.0, 1.0, 40)[:, None] * (q - p)
+    return float((segment_distance(axis, a, b) - r[None] - radius).min())
+
+
 def cave(rng: np.random.Generator) -> Spec:
     half = 40.0
     prims: list[dict[str, Any]] = []
     start = np.array([-half + 6.0, 0.0, 8.0])
     stack: list[tuple[np.ndarray, float, int]] = [(start, 0.0, 0)]
+    segments: list[tuple[np.ndarray, np.ndarray, float]] = []
     while stack and len(prims) < 28:
         p, heading, depth = stack.pop()
-        for _ in range(8):  # retry directions that leave the area
+        for _ in range(8):  # retry directions that leave the area or pass too close to another tunnel
             h = heading + rng.uniform(-0.6, 0.6)
             length = rng.uniform(10.0, 18.0)
             q = p + length * np.array([math.cos(h), math.sin(h), 0.0]) + np.array([0.0, 0.0, rng.uniform(-2.0, 2.0)])
             q[2] = float(np.clip(q[2], 5.0, 15.0))
-            if (np.abs(q[:2]) < half - 6.0).all():
+            radius = _r(rng.uniform(3.0, 4.5))
+            if (np.abs(q[:2]) < half - 6.0).all() and _rock_between(p, q, radius, segments) >= _MIN_ROCK:
                 break
         else:
             continue
-        prims.append({"type": "tunnel", "start": _v(*p), "end": _v(*q), "radius": _r(rng.uniform(3.0, 4.5)),
-                      "texture": 2.0})
+        segments.append((p, q, radius))
+        prims.append({"type": "tunnel", "start": _v(*p), "end": _v(*q), "radius": radius, "texture": 2.0})
         stack.append((q, h, depth + 1))
         if depth > 0 and rng.random() < 0.45:
             stack.append((q, h + rng.choice([-1.0, 1.0]) * rng.uniform(0.9, 1.6), depth + 1))

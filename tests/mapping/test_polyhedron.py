@@ -12,7 +12,7 @@ from monospheres_daemon.mapping.depth_mesh import build_depth_mesh
 from monospheres_daemon.mapping.polyhedron import FreeSpacePolyhedron
 
 
-def _segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+def segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     ab = b - a
     t = np.clip(((p - a) @ ab) / max(ab @ ab, 1e-300), 0.0, 1.0)
     return np.linalg.norm(p - (a + t[:, None] * ab), axis=1)
@@ -27,7 +27,7 @@ def _triangle_distance_reference(p: np.ndarray, a: np.ndarray, b: np.ndarray, c:
     inside = np.ones(len(p), dtype=bool)
     for u, v in ((a, b), (b, c), (c, a)):
         inside &= (np.cross(v - u, proj - u) @ n) >= 0
-    edges = np.min([_segment_distance(p, a, b), _segment_distance(p, b, c), _segment_distance(p, c, a)], axis=0)
+    edges = np.min([segment_distance(p, a, b), segment_distance(p, b, c), segment_distance(p, c, a)], axis=0)
     return np.where(inside, np.abs(h), edges)
 
 
