@@ -8,23 +8,23 @@ start:
   position: [-33.0, 0.0, 8.0]
   yaw: 0.0
 primitives:
-  - {type: tunnel, start: [-34.0, 0.0, 8.0], end: [-22.01, 1.99, 6.16], radius: 3.02, texture: 2.0}
-  - {type: tunnel, start: [-22.01, 1.99, 6.16], end: [-7.17, 10.89, 6.59], radius: 4.09, texture: 2.0}
-  - {type: tunnel, start: [-7.17, 10.89, 6.59], end: [0.88, 25.33, 5.0], radius: 4.29, texture: 2.0}
-  - {type: tunnel, start: [0.88, 25.33, 5.0], end: [-10.78, 33.66, 5.0], radius: 3.63, texture: 2.0}
-  - {type: tunnel, start: [-10.78, 33.66, 5.0], end: [-23.55, 25.45, 5.46], radius: 3.58, texture: 2.0}
-  - {type: tunnel, start: [-23.55, 25.45, 5.46], end: [-29.9, 11.33, 6.06], radius: 4.03, texture: 2.0}
-  - {type: tunnel, start: [0.88, 25.33, 5.0], end: [15.32, 33.48, 5.0], radius: 4.24, texture: 2.0}
-  - {type: tunnel, start: [15.32, 33.48, 5.0], end: [21.57, 19.6, 5.0], radius: 4.05, texture: 2.0}
-  - {type: tunnel, start: [21.57, 19.6, 5.0], end: [21.16, 2.69, 5.0], radius: 3.57, texture: 2.0}
-  - {type: tunnel, start: [21.16, 2.69, 5.0], end: [9.23, -0.92, 5.0], radius: 4.29, texture: 2.0}
-  - {type: tunnel, start: [9.23, -0.92, 5.0], end: [-2.93, -4.77, 6.98], radius: 3.47, texture: 2.0}
-  - {type: tunnel, start: [-2.93, -4.77, 6.98], end: [-13.28, -6.58, 7.88], radius: 3.13, texture: 2.0}
-  - {type: tunnel, start: [-13.28, -6.58, 7.88], end: [-8.09, -21.85, 9.54], radius: 3.19, texture: 2.0}
-  - {type: tunnel, start: [-8.09, -21.85, 9.54], end: [6.82, -19.62, 9.53], radius: 3.25, texture: 2.0}
-  - {type: tunnel, start: [6.82, -19.62, 9.53], end: [22.47, -20.71, 9.37], radius: 3.76, texture: 2.0}
-  - {type: tunnel, start: [22.47, -20.71, 9.37], end: [33.79, -17.38, 8.82], radius: 3.63, texture: 2.0}
-  - {type: tunnel, start: [-8.09, -21.85, 9.54], end: [1.94, -32.34, 9.48], radius: 4.35, texture: 2.0}
-  - {type: tunnel, start: [-13.28, -6.58, 7.88], end: [-26.74, -15.34, 8.65], radius: 4.37, texture: 2.0}
-  - {type: tunnel, start: [-26.74, -15.34, 8.65], end: [-33.14, -24.75, 8.99], radius: 4.44, texture: 2.0}
-  - {type: tunnel, start: [21.16, 2.69, 5.0], end: [17.69, -8.01, 5.85], radius: 4.27, texture: 2.0}
+  - {type: tunnel, start: [-34.0, 0.0, 8.0], end: [-22.01, 1.99, 6.16], radius: 3.02, texture: 0.8}
+  - {type: tunnel, start: [-22.01, 1.99, 6.16], end: [-7.17, 10.89, 6.59], radius: 4.09, texture: 0.8}
+  - {type: tunnel, start: [-7.17, 10.89, 6.59], end: [0.88, 25.33, 5.0], radius: 4.29, texture: 0.8}
+  - {type: tunnel, start: [0.88, 25.33, 5.0], end: [-10.78, 33.66, 5.0], radius: 3.63, texture: 0.8}
+  - {type: tunnel, start: [-10.78, 33.66, 5.0], end: [-23.55, 25.45, 5.46], radius: 3.58, texture: 0.8}
+  - {type: tunnel, start: [-23.55, 25.45, 5.46], end: [-29.9, 11.33, 6.06], radius: 4.03, texture: 0.8}
+  - {type: tunnel, start: [0.88, 25.33, 5.0], end: [15.32, 33.48, 5.0], radius: 4.24, texture: 0.8}
+  - {type: tunnel, start: [15.32, 33.48, 5.0], end: [21.57, 19.6, 5.0], radius: 4.05, texture: 0.8}
+  - {type: tunnel, start: [21.57, 19.6, 5.0], end: [21.16, 2.69, 5.0], radius: 3.57, texture: 0.8}
+  - {type: tunnel, start: [21.16, 2.69, 5.0], end: [9.23, -0.92, 5.0], radius: 4.29, texture: 0.8}
+  - {type: tunnel, start: [9.23, -0.92, 5.0], end: [-2.93, -4.77, 6.98], radius: 3.47, texture: 0.8}
+  - {type: tunnel, start: [-2.93, -4.77, 6.98], end: [-13.28, -6.58, 7.88], radius: 3.13, texture: 0.8}
+  - {type: tunnel, start: [-13.28, -6.58, 7.88], end: [-8.09, -21.85, 9.54], radius: 3.19, texture: 0.8}
+  - {type: tunnel, start: [-8.09, -21.85, 9.54], end: [6.82, -19.62, 9.53], radius: 3.25, texture: 0.8}
+  - {type: tunnel, start: [6.82, -19.62, 9.53], end: [22.47, -20.71, 9.37], radius: 3.76, texture: 0.8}
+  - {type: tunnel, start: [22.47, -20.71, 9.37], end: [33.79, -17.38, 8.82], radius: 3.63, texture: 0.8}
+  - {type: tunnel, start: [-8.09, -21.85, 9.54], end: [1.94, -32.34, 9.48], radius: 4.35, texture: 0.8}
+  - {type: tunnel, start: [-13.28, -6.58, 7.88], end: [-26.74, -15.34, 8.65], radius: 4.37, texture: 0.8}
+  - {type: tunnel, start: [-26.74, -15.34, 8.65], end: [-33.14, -24.75, 8.99], radius: 4.44, texture: 0.8}
+  - {type: tunnel, start: [21.16, 2.69, 5.0], end: [17.69, -8.01, 5.85], radius: 4.27, texture: 0.8}

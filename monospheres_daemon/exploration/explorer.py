@@ -145,6 +145,25 @@ class Explorer:
                 return self._finish(plan, t0, timings)
         return self._stop(PlanStatus.DONE, "no reachable viewpoint left", cache.dropped, t0, timings)
 
+    def reconnect_target(self, snapshot: MapSnapshot, position: FloatArray) -> FloatArray | None:
+        """Centre ``(3,)`` of the nearest usable sphere that the graph cannot reach from ``position``.
+
+        ``None`` if the vehicle is in no usable sphere or reaches them all. A young map in a narrow
+        tunnel can leave the vehicle's sphere unconnected to the rest: no viewpoint is reachable then,
+        though the map is far from explored.
+        """
+        p = np.asarray(position, dtype=np.float64).reshape(-1)
+        graph = self._map(snapshot).graph
+        search = graph.search(p) if p.shape == (3,) and np.isfinite(p).all() else None
+        if search is None:
+            return None
+        cut_off = np.ones(len(graph), dtype=bool)
+        cut_off[search.reachable] = False
+        if not cut_off.any():
+            return None
+        others = graph.centers[cut_off]
+        return others[int(np.argmin(np.linalg.norm(others - p, axis=1)))].copy()
+
     def plan_home(self, snapshot: MapSnapshot, position: FloatArray, home: FloatArray,
                   fenced: bool = False, partial: bool = False) -> PlannedPath | None:
         """Path from ``position`` to ``home`` (both ``(3,)``, m); ``None`` if there is none.

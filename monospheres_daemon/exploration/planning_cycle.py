@@ -6,7 +6,11 @@ map as it changes. A reached viewpoint is handed to the explorer's blocking. Exp
 done only after several consecutive DONE answers (viewpoint sampling is random). When the vehicle is
 in no usable sphere (at start, before the map exists, or after the spheres around it shrank) the
 cycle proposes a short straight move: forward along the current heading while the map is empty (a
-monocular camera needs translation to measure any depth), else to the nearest usable sphere.
+monocular camera needs translation to measure any depth), else to the nearest usable sphere. A map
+that is "done" while the graph cannot reach some of its usable spheres from the vehicle is only young
+(in a narrow tunnel the first spheres can leave the vehicle's own sphere unconnected): the cycle then
+flies straight to the nearest unreachable sphere where that move stays inside the spheres, up to
+``RECONNECT_MOVES`` times, before it accepts DONE.
 
 Pure: time is passed in; the same cycle runs in the exploration worker and in the lockstep loop.
 """
@@ -24,6 +28,12 @@ from monospheres_daemon.exploration.sphere_graph_planner import PlannedPath
 from monospheres_daemon.exploration.viewpoint_blocking import Viewpoint
 from monospheres_daemon.geometry import FloatArray
 from monospheres_daemon.mapping.snapshot import MapSnapshot
+
+#: Straight moves to an unreachable part of the map tried before exploration counts as done.
+RECONNECT_MOVES = 5
+#: ... each must stay this deep (m) inside the spheres, every ``_RECONNECT_STEP`` metres along it.
+RECONNECT_DEPTH = 0.5
+_RECONNECT_STEP = 0.25
 
 
 class CycleStatus(enum.Enum):
@@ -55,6 +65,8 @@ class PlanningCycle:
         self.goal: Viewpoint | None = None
         self._goal_deadline = 0.0
         self._done_count = 0
+        self._reconnect_moves = 0
+        self._reconnect_to: FloatArray | None = None  # target of the straight move being flown
 
     def abandon_goal(self, block: bool = True) -> None:
         """Drop the current goal (for example after a collision stop on its path), blocking it if asked."""
@@ -73,6 +85,14 @@ class PlanningCycle:
             if path is not None:
                 return CycleDecision(CycleStatus.FOLLOW, now, path, self.goal, reached=reached)
             self.abandon_goal(block=True)
+        if self._reconnect_to is not None:
+            move = None
+            if np.linalg.norm(self._reconnect_to - p) > self.explorer.options.reaching_distance:
+                move = self._straight_inside(snapshot, p, self._reconnect_to)
+            if move is not None:
+                return CycleDecision(CycleStatus.FOLLOW, now, move, reached=reached,
+                                     reason="part of the map is unreachable: a straight move to it")
+            self._reconnect_to = None
         plan = self.explorer.plan(snapshot, p, yaw, now)
         if plan.status == PlanStatus.GOAL and plan.viewpoint is not None and plan.path is not None:
             self._done_count = 0
@@ -84,6 +104,15 @@ class PlanningCycle:
         if plan.status == PlanStatus.DONE:
             self._done_count += 1
             if self._done_count >= self.options.done_confirmations:
+                target = (self.explorer.reconnect_target(snapshot, p)
+                          if self._reconnect_moves < RECONNECT_MOVES else None)
+                move = None if target is None else self._straight_inside(snapshot, p, target)
+                if move is not None:
+                    self._reconnect_moves += 1
+                    self._reconnect_to = target
+                    self._done_count = 0
+                    return CycleDecision(CycleStatus.FOLLOW, now, move, reached=reached, plan=plan,
+                                         reason="part of the map is unreachable: a straight move to it")
                 return CycleDecision(CycleStatus.DONE, now, reached=reached, plan=plan, reason=plan.reason)
             return CycleDecision(CycleStatus.HOLD, now, reached=reached, plan=plan, reason=plan.reason)
         move = self._escape(snapshot, p, yaw)
@@ -102,6 +131,16 @@ class PlanningCycle:
         if now > self._goal_deadline:
             self.abandon_goal(block=True)
         return None
+
+    @staticmethod
+    def _straight_inside(snapshot: MapSnapshot, p: FloatArray, target: FloatArray) -> PlannedPath | None:
+        """The straight path ``p -> target`` if every point of it is ``RECONNECT_DEPTH`` inside a sphere."""
+        length = float(np.linalg.norm(target - p))
+        along = p + np.linspace(0.0, 1.0, max(int(length / _RECONNECT_STEP), 1) + 1)[:, None] * (target - p)
+        depth = snapshot.sphere_radii[None] - np.linalg.norm(along[:, None] - snapshot.sphere_centers[None], axis=2)
+        if len(snapshot.sphere_radii) == 0 or not (depth.max(axis=1) >= RECONNECT_DEPTH).all():
+            return None
+        return PlannedPath(np.stack([p, target]), length, length, np.zeros(0, dtype=np.int64))
 
     def _escape(self, snapshot: MapSnapshot, p: FloatArray, yaw: float) -> PlannedPath | None:
         """A straight move into free space when the vehicle is in no usable sphere."""

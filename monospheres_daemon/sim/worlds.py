@@ -121,7 +121,7 @@ def cave(rng: np.random.Generator) -> Spec:
         else:
             continue
         segments.append((p, q, radius))
-        prims.append({"type": "tunnel", "start": _v(*p), "end": _v(*q), "radius": radius, "texture": 2.0})
+        prims.append({"type": "tunnel", "start": _v(*p), "end": _v(*q), "radius": radius, "texture": 0.8})
         stack.append((q, h, depth + 1))
         if depth > 0 and rng.random() < 0.45:
             stack.append((q, h + rng.choice([-1.0, 1.0]) * rng.uniform(0.9, 1.6), depth + 1))

@@ -100,3 +100,29 @@ def test_home_just_outside_free_space_is_reached_by_a_final_straight_segment():
     np.testing.assert_allclose(path.waypoints[-1], home)
     assert path.length == pytest.approx(float(np.linalg.norm(np.diff(path.waypoints, axis=0), axis=1).sum()))
     assert cycle.explorer.plan_home(snap, np.array([18.0, 0, 0]), np.array([-9.0, 0, 0])) is None  # too far out
+
+
+def test_done_in_a_map_the_vehicle_cannot_traverse_first_flies_to_the_unreachable_part():
+    """A young map in a narrow tunnel: the vehicle's sphere and the next one overlap, but their free balls
+    (radius minus the vehicle's) do not, so the graph reaches nothing from the vehicle."""
+    cycle = make_cycle(done_confirmations=2)
+    snap = snapshot_from_spheres([[0.0, 0, 0], [2.5, 0, 0]], [1.9, 1.9])
+    assert cycle.explorer.reconnect_target(snap, np.zeros(3)) is not None
+    assert cycle.step(snap, np.zeros(3), 0.0, 0.0).status == CycleStatus.HOLD
+    move = cycle.step(snap, np.zeros(3), 0.0, 0.25)
+    assert move.status == CycleStatus.FOLLOW and move.viewpoint is None
+    np.testing.assert_allclose(move.path.waypoints[-1], [2.5, 0, 0])
+    on_the_way = cycle.step(snap, np.array([1.0, 0, 0]), 0.0, 0.5)  # kept until reached
+    assert on_the_way.status == CycleStatus.FOLLOW
+    np.testing.assert_allclose(on_the_way.path.waypoints, [[1.0, 0, 0], [2.5, 0, 0]])
+    statuses = [cycle.step(snap, np.array([2.5, 0, 0]) if k % 2 else np.zeros(3), 0.0, 1.0 + k).status
+                for k in range(40)]
+    assert statuses[-1] == CycleStatus.DONE  # a bounded number of such moves, then exploration is done
+    assert statuses.count(CycleStatus.DONE) >= 1
+
+
+def test_no_straight_move_to_an_unreachable_part_that_leaves_the_spheres():
+    cycle = make_cycle(done_confirmations=1)
+    snap = snapshot_from_spheres([[0.0, 0, 0], [6.0, 0, 0]], [1.9, 1.9])  # 2.2 m of unknown between them
+    assert cycle.explorer.reconnect_target(snap, np.zeros(3)) is not None
+    assert cycle.step(snap, np.zeros(3), 0.0, 0.0).status == CycleStatus.DONE
