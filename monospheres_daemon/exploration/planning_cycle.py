@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from monospheres_daemon.exploration.explorer import ExplorationPlan, Explorer, PlanStatus
+from monospheres_daemon.exploration.free_space import segments_in_balls
 from monospheres_daemon.exploration.options import PlanningCycleOptions
 from monospheres_daemon.exploration.sphere_graph_planner import PlannedPath
 from monospheres_daemon.exploration.viewpoint_blocking import Viewpoint
@@ -31,9 +32,8 @@ from monospheres_daemon.mapping.snapshot import MapSnapshot
 
 #: Straight moves to an unreachable part of the map tried before exploration counts as done.
 RECONNECT_MOVES = 5
-#: ... each must stay this deep (m) inside the spheres, every ``_RECONNECT_STEP`` metres along it.
+#: ... each must stay this deep (m) inside the spheres, all along it.
 RECONNECT_DEPTH = 0.5
-_RECONNECT_STEP = 0.25
 
 
 class CycleStatus(enum.Enum):
@@ -136,9 +136,11 @@ class PlanningCycle:
     def _straight_inside(snapshot: MapSnapshot, p: FloatArray, target: FloatArray) -> PlannedPath | None:
         """The straight path ``p -> target`` if every point of it is ``RECONNECT_DEPTH`` inside a sphere."""
         length = float(np.linalg.norm(target - p))
-        along = p + np.linspace(0.0, 1.0, max(int(length / _RECONNECT_STEP), 1) + 1)[:, None] * (target - p)
-        depth = snapshot.sphere_radii[None] - np.linalg.norm(along[:, None] - snapshot.sphere_centers[None], axis=2)
-        if len(snapshot.sphere_radii) == 0 or not (depth.max(axis=1) >= RECONNECT_DEPTH).all():
+        radii = snapshot.sphere_radii - RECONNECT_DEPTH
+        # only the balls that can cut the segment: centre within half its length plus the radius of the midpoint
+        near = np.linalg.norm(snapshot.sphere_centers - (p + target) / 2.0, axis=1) <= length / 2.0 + radii
+        near &= radii > 0.0
+        if not segments_in_balls(p[None], target[None], snapshot.sphere_centers[near], radii[near])[0]:
             return None
         return PlannedPath(np.stack([p, target]), length, length, np.zeros(0, dtype=np.int64))
 

@@ -78,7 +78,6 @@ class SparseVioSensor:
         self._near_ids = np.zeros(0, dtype=np.int64)
         self._near_points = np.zeros((0, 3))
         self._priority = self._rng.permutation(n)  # stable order in which untracked landmarks get picked
-        self._by_priority = np.argsort(self._priority)  # landmark index by priority rank
         self._track_id = np.full(n, -1, dtype=np.int64)
         self._track_start = np.full(n, np.nan)
         self._first_cam = np.zeros((n, 3))
