@@ -32,7 +32,7 @@ mapping:
     new_pose_angle: 0.785398  # rotation that adds a buffer pose [rad]
     min_parallax: 0.07  # minimal parallax between two poses [rad]
     min_elevation: -1.5708  # no virtual points on rays below this elevation (-pi/2: off, as in the paper) [rad]
-    obstacle_cone_angle: 0.15  # a tracked point within this angle of the ray vetoes the virtual point [rad]
+    obstacle_cone_angle: 0.3  # a tracked point within this angle of the ray vetoes the virtual point [rad]
     bearing_noise: 1.0  # feature bearing noise for the parallax needed to reach depth std gamma [px]
 
 exploration:
@@ -47,6 +47,7 @@ exploration:
   blocking_enabled: true  # viewpoint blocking (VPB)
   local_radius: 15.0  # local exploration radius tried first [m]
   path_margin: 0.0  # path shortcuts keep this much more than the vehicle radius from sphere surfaces [m]
+  max_path_slope: 0.785398  # steeper path segments are folded into zigzags (pi/2: off); below the camera's vertical half FoV [rad]
   min_planning_radius: 1.6  # spheres smaller than this are not used [m]
   clearance_weight: 50.0  # w in the edge cost d*(1 + w*s^2)
   clearance_radius: 4.0  # s = max(0, 1 - r/clearance_radius): spheres this large are not penalised [m]

@@ -41,6 +41,10 @@ class ExplorationOptions:
     local_radius: float = option(15.0, lo=0.5, hi=1000.0, unit="m", doc="local exploration radius tried first")
     path_margin: float = option(0.0, lo=0.0, hi=10.0, unit="m",
                                 doc="path shortcuts keep this much more than the vehicle radius from sphere surfaces")
+    max_path_slope: float = option(
+        0.785398, lo=0.05, hi=1.570796, unit="rad",
+        doc="steeper path segments are folded into zigzags (pi/2: off); below the camera's vertical half FoV",
+    )
     min_planning_radius: float = option(1.6, lo=0.0, hi=50.0, unit="m", doc="spheres smaller than this are not used")
     clearance_weight: float = option(50.0, lo=0.0, hi=10_000.0, doc="w in the edge cost d*(1 + w*s^2)")
     clearance_radius: float = option(4.0, lo=0.1, hi=100.0, unit="m",

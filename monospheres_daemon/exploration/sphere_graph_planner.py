@@ -18,7 +18,9 @@ cost to every sphere; the next-best-view scoring reuses it, and routes to any go
 predecessor tree. A route's waypoints are the start, for each pair of consecutive spheres the middle
 of the chord their free balls share on the line of centres, and the goal: every segment then lies in
 one convex free ball. The route is then shortened by string pulling, keeping a shortcut only if an
-exact segment test (:mod:`free_space`) proves it inside the free balls of the route's spheres.
+exact segment test (:mod:`free_space`) proves it inside the free balls of the route's spheres, and its
+segments steeper than ``max_path_slope`` are folded into zigzags inside the free balls
+(:mod:`path_slope`).
 """
 
 from __future__ import annotations
@@ -39,7 +41,8 @@ from monospheres_daemon.exploration.free_space import (
     segments_in_balls,
 )
 from monospheres_daemon.exploration.options import ExplorationOptions
-from monospheres_daemon.geometry import FloatArray
+from monospheres_daemon.exploration.path_slope import limit_slope
+from monospheres_daemon.geometry import BoolArray, FloatArray
 from monospheres_daemon.mapping.snapshot import MapSnapshot
 
 IntArray = NDArray[np.int64]
@@ -55,7 +58,7 @@ class PlannedPath:
     Attributes:
         waypoints: ``(K, 3)`` world positions (m), first the start, last the goal.
         length: polyline length (m).
-        cost: clearance-weighted graph cost of the sphere route (m).
+        cost: clearance-weighted graph cost of the sphere route, plus the length folding added (m).
         spheres: snapshot indices of the spheres the route passes, in order.
     """
 
@@ -109,6 +112,7 @@ class SphereGraph:
         self.penalty: FloatArray = 1.0 + options.clearance_weight * _clearance(self.radii, options) ** 2
         self.tree = cKDTree(self.centers)
         self._max_free_radius = float(self.free_radii.max()) if len(self.free_radii) else 0.0
+        self._max_slope = options.max_path_slope
 
         local = np.full(n_all, -1, dtype=np.int64)
         local[self.index] = np.arange(len(self.index))
@@ -181,9 +185,12 @@ class SphereGraph:
             chain.append(prev)
         spheres = np.asarray(chain[::-1], dtype=np.int64)
         raw = np.vstack([search.start[None], self._transitions(spheres), g[None]])
-        waypoints = self._shorten(raw, spheres)
+        shortened = self._shorten(raw, spheres)
+        waypoints = limit_slope(shortened, self.segments_free, self._max_slope)
         length = float(np.linalg.norm(np.diff(waypoints, axis=0), axis=1).sum())
-        return PlannedPath(waypoints=waypoints, length=length, cost=float(totals[best]), spheres=self.index[spheres])
+        folding = length - float(np.linalg.norm(np.diff(shortened, axis=0), axis=1).sum())
+        return PlannedPath(waypoints=waypoints, length=length, cost=float(totals[best]) + folding,
+                           spheres=self.index[spheres])
 
     def path_is_free(self, waypoints: FloatArray) -> bool:
         """Whether every segment of the ``(K, 3)`` polyline lies in the union of the free balls."""
@@ -192,13 +199,20 @@ class SphereGraph:
             return False
         if len(w) == 1:
             return bool(points_in_balls(w, self.centers, self.free_radii)[0])
-        p0, p1 = w[:-1], w[1:]
+        return bool(self.segments_free(w[:-1], w[1:]).all())
+
+    def segments_free(self, starts: FloatArray, ends: FloatArray) -> BoolArray:
+        """Whether each segment ``starts[k] -> ends[k]`` (``(N, 3)`` each) lies in the union of the free balls."""
+        p0 = np.asarray(starts, dtype=np.float64).reshape(-1, 3)
+        p1 = np.asarray(ends, dtype=np.float64).reshape(-1, 3)
+        if len(p0) == 0 or len(self) == 0:
+            return np.zeros(len(p0), dtype=bool)
         reach = np.linalg.norm(p1 - p0, axis=1) / 2.0 + self._max_free_radius + TOLERANCE
         near = self.tree.query_ball_point((p0 + p1) / 2.0, reach)
         candidates = np.unique(np.concatenate([np.asarray(c, dtype=np.int64) for c in near]))
         if len(candidates) == 0:
-            return False
-        return bool(segments_in_balls(p0, p1, self.centers[candidates], self.free_radii[candidates]).all())
+            return np.zeros(len(p0), dtype=bool)
+        return segments_in_balls(p0, p1, self.centers[candidates], self.free_radii[candidates])
 
     def _transitions(self, spheres: IntArray) -> FloatArray:
         """Middle of the chord shared by consecutive free balls on their line of centres, ``(len-1, 3)``."""

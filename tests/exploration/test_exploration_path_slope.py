@@ -1,0 +1,82 @@
+import math
+
+import numpy as np
+from exploration_maps import max_free_violation, polyline_corridor, snapshot_from_spheres
+
+from monospheres_daemon.exploration.free_space import segments_in_balls
+from monospheres_daemon.exploration.options import ExplorationOptions
+from monospheres_daemon.exploration.path_slope import MIN_FOLDED_RISE, is_steep, limit_slope
+from monospheres_daemon.exploration.sphere_graph_planner import plan_path
+
+SLOPE = math.radians(45.0)
+VR = 0.8
+
+
+def _balls_test(centers, free_radii):
+    c = np.asarray(centers, dtype=np.float64).reshape(-1, 3)
+    r = np.asarray(free_radii, dtype=np.float64).reshape(-1)
+    return lambda starts, ends: segments_in_balls(starts, ends, c, r)
+
+
+def _slopes(waypoints):
+    d = np.diff(waypoints, axis=0)
+    return np.arctan2(np.abs(d[:, 2]), np.hypot(d[:, 0], d[:, 1]))
+
+
+def test_a_vertical_descent_is_folded_into_legs_at_the_slope_limit_inside_free_space():
+    free = _balls_test([[0.0, 0.0, 5.0]], [6.0])
+    path = np.array([[-3.0, 0.0, 8.0], [0.0, 0.0, 8.0], [0.0, 0.0, 2.0]])  # level, then straight down 6 m
+    out = limit_slope(path, free, SLOPE)
+    np.testing.assert_allclose(out[[0, 1, -1]], path)
+    assert len(out) == 4  # one fold: out sideways and back
+    assert np.all(_slopes(out) <= SLOPE + 1e-9)
+    assert free(out[:-1], out[1:]).all()
+    # the first leg goes on in the direction the vehicle was flying (+x), so it needs no turn
+    assert out[2][0] - out[1][0] > 1.0 and abs(out[2][1]) < 1e-9
+
+
+def test_a_steep_sloped_segment_folds_sideways_and_keeps_its_progress():
+    free = _balls_test([[0.0, 0.0, 0.0]], [8.0])
+    a, b = np.array([-1.0, 0.0, 3.0]), np.array([1.0, 0.0, -3.0])  # 2 m run, 6 m drop: 72 degrees
+    out = limit_slope(np.array([a, b]), free, SLOPE)
+    assert len(out) > 2
+    assert np.all(_slopes(out) <= SLOPE + 1e-9)
+    assert np.all(np.diff(out[:, 0]) > 0.0)  # every leg still advances along the segment
+    assert np.all(np.diff(out[:, 2]) < 0.0)  # and descends
+    assert free(out[:-1], out[1:]).all()
+
+
+def test_a_narrow_shaft_takes_more_folds_and_a_too_narrow_one_keeps_the_steep_segment():
+    path = np.array([[0.0, 0.0, 8.0], [0.0, 0.0, 0.0]])
+    # 8 m down needs 8 m of horizontal legs: one fold goes 4 m out, four folds 1 m out
+    column = [[0.0, 0.0, z] for z in np.arange(0.0, 8.01, 0.5)]
+    roomy = limit_slope(path, _balls_test(column, np.full(len(column), 2.5)), SLOPE)
+    assert 3 < len(roomy) < 9  # more than one fold, up to four
+    assert np.all(_slopes(roomy) <= SLOPE + 1e-9)
+    narrow = limit_slope(path, _balls_test(column, np.full(len(column), 0.6)), SLOPE)
+    np.testing.assert_array_equal(narrow, path)
+
+
+def test_shallow_segments_short_rises_and_the_off_switch_change_nothing():
+    free = _balls_test([[0.0, 0.0, 0.0]], [50.0])
+    shallow = np.array([[0.0, 0.0, 0.0], [4.0, 0.0, 3.0], [8.0, 0.0, 0.0]])
+    np.testing.assert_array_equal(limit_slope(shallow, free, SLOPE), shallow)
+    short = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, MIN_FOLDED_RISE * 0.9]])
+    assert not is_steep(short[0], short[1], SLOPE)
+    np.testing.assert_array_equal(limit_slope(short, free, SLOPE), short)
+    steep = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 5.0]])
+    assert is_steep(steep[0], steep[1], SLOPE)
+    np.testing.assert_array_equal(limit_slope(steep, free, math.pi / 2), steep)
+
+
+def test_planner_folds_a_descent_through_a_sphere_column_and_the_option_turns_it_off():
+    c, r = polyline_corridor([[0.0, 0.0, 12.0], [0.0, 0.0, 0.0]], radius=4.0, spacing=1.5)
+    snap = snapshot_from_spheres(c, r)
+    start, goal = [0.0, 0.0, 12.0], [0.0, 0.0, 0.0]
+    folded = plan_path(snap, start, goal, ExplorationOptions(), VR)
+    assert folded is not None
+    assert np.all(_slopes(folded.waypoints) <= ExplorationOptions().max_path_slope + 1e-9)
+    assert max_free_violation(folded.waypoints, c, r, VR) <= 1e-9
+    assert folded.length > 12.0 * math.sqrt(2.0) - 1e-6  # 45-degree legs are at least sqrt(2) times the drop
+    straight = plan_path(snap, start, goal, ExplorationOptions(max_path_slope=math.pi / 2), VR)
+    assert straight is not None and len(straight.waypoints) == 2
