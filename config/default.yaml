@@ -32,7 +32,7 @@ mapping:
     new_pose_angle: 0.785398  # rotation that adds a buffer pose [rad]
     min_parallax: 0.07  # minimal parallax between two poses [rad]
     min_elevation: -1.5708  # no virtual points on rays below this elevation (-pi/2: off, as in the paper) [rad]
-    obstacle_cone_angle: 0.3  # a tracked point within this angle of the ray vetoes the virtual point [rad]
+    obstacle_cone_angle: 0.15  # a tracked point within this angle of the ray vetoes the virtual point [rad]
     bearing_noise: 1.0  # feature bearing noise for the parallax needed to reach depth std gamma [px]
 
 exploration:

@@ -30,6 +30,10 @@ from monospheres_daemon.mapping.snapshot import MapSnapshot
 
 #: Best-scored candidates tried for a path before the next stage.
 PATH_ATTEMPTS = 5
+#: Widest gap (m) between free balls that a bridge viewpoint looks across.
+BRIDGE_GAP = 4.0
+#: Nearest reachable spheres considered per unreachable sphere for the narrowest gap.
+BRIDGE_NEIGHBOURS = 8
 
 
 class PlanStatus(enum.Enum):
@@ -63,6 +67,21 @@ class ExplorationPlan:
     reason: str = ""
     dropped: int = 0
     timings_ms: dict[str, float] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Bridge:
+    """A viewpoint looking across a gap in the sphere graph (see :meth:`Explorer.bridge_viewpoint`).
+
+    Attributes:
+        viewpoint: the pose to fly to, in the reachable free space.
+        across: ``(3,)`` centre (m) of the unreachable sphere it faces.
+        gap: distance (m) between the two free balls.
+    """
+
+    viewpoint: Viewpoint
+    across: FloatArray
+    gap: float
 
 
 @dataclass(frozen=True)
@@ -163,6 +182,50 @@ class Explorer:
             return None
         others = graph.centers[cut_off]
         return others[int(np.argmin(np.linalg.norm(others - p, axis=1)))].copy()
+
+    def bridge_viewpoint(self, snapshot: MapSnapshot, position: FloatArray,
+                         tried: FloatArray | None = None) -> Bridge | None:
+        """A viewpoint that looks across the narrowest gap from the reachable map to an unreachable part.
+
+        The gap is the one between a reachable and an unreachable free ball that is narrowest, at most
+        ``BRIDGE_GAP`` (m), and whose unreachable ball is not within ``BRIDGE_GAP`` of a ``tried`` point
+        ``(K, 3)``. The viewpoint lies in the reachable ball, 0.9 of its free radius from the centre
+        towards the gap, faces the unreachable ball, and is at least ``min_viewpoint_distance`` from the
+        vehicle, so that it is approached with translation (parallax) into the gap. ``None`` if there is
+        no such gap. A map whose graph fell apart (spheres shrink as points arrive) can hide most of the
+        frontiers behind such a gap while it looks done.
+        """
+        p = np.asarray(position, dtype=np.float64).reshape(-1)
+        graph = self._map(snapshot).graph
+        search = graph.search(p) if p.shape == (3,) and np.isfinite(p).all() else None
+        if search is None:
+            return None
+        cut_off = np.ones(len(graph), dtype=bool)
+        cut_off[search.reachable] = False
+        far = np.flatnonzero(cut_off)
+        near = search.reachable
+        if len(far) == 0 or len(near) == 0:
+            return None
+        if tried is not None and len(tried):
+            done = cKDTree(np.asarray(tried, dtype=np.float64).reshape(-1, 3)).query(graph.centers[far])[0]
+            far = far[done > BRIDGE_GAP]
+        if len(far) == 0:
+            return None
+        k = min(BRIDGE_NEIGHBOURS, len(near))
+        dist, idx = cKDTree(graph.centers[near]).query(graph.centers[far], k=k)
+        dist, idx = dist.reshape(len(far), k), idx.reshape(len(far), k)
+        ours = near[idx]
+        gap = dist - graph.free_radii[ours] - graph.free_radii[far][:, None]
+        towards = graph.centers[far][:, None, :] - graph.centers[ours]
+        unit = towards / np.maximum(np.linalg.norm(towards, axis=2, keepdims=True), 1e-9)
+        spots = graph.centers[ours] + unit * (0.9 * graph.free_radii[ours])[:, :, None]
+        ok = (gap <= BRIDGE_GAP) & (np.linalg.norm(spots - p, axis=2) >= self.options.min_viewpoint_distance)
+        ok &= self.bounds.contains(spots.reshape(-1, 3)).reshape(ok.shape)
+        if not ok.any():
+            return None
+        i, j = np.unravel_index(int(np.argmin(np.where(ok, gap, np.inf))), gap.shape)
+        view = Viewpoint(spots[i, j].copy(), float(np.arctan2(unit[i, j, 1], unit[i, j, 0])))
+        return Bridge(view, graph.centers[far[i]].copy(), float(gap[i, j]))
 
     def plan_home(self, snapshot: MapSnapshot, position: FloatArray, home: FloatArray,
                   fenced: bool = False, partial: bool = False) -> PlannedPath | None:

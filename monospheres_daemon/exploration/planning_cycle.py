@@ -7,10 +7,12 @@ done only after several consecutive DONE answers (viewpoint sampling is random).
 in no usable sphere (at start, before the map exists, or after the spheres around it shrank) the
 cycle proposes a short straight move: forward along the current heading while the map is empty (a
 monocular camera needs translation to measure any depth), else to the nearest usable sphere. A map
-that is "done" while the graph cannot reach some of its usable spheres from the vehicle is only young
-(in a narrow tunnel the first spheres can leave the vehicle's own sphere unconnected): the cycle then
-flies straight to the nearest unreachable sphere where that move stays inside the spheres, up to
-``RECONNECT_MOVES`` times, before it accepts DONE.
+that is "done" while the graph cannot reach some of its usable spheres from the vehicle is young or
+has fallen apart (in a narrow tunnel the first spheres can leave the vehicle's own sphere unconnected;
+later, spheres shrink as points arrive and a junction can split the graph): the cycle then flies
+straight to the nearest unreachable sphere where that move stays inside the spheres, or else to a
+viewpoint that looks across the narrowest gap to an unreachable part (:meth:`Explorer.bridge_viewpoint`),
+up to ``RECONNECT_MOVES`` times in all, before it accepts DONE.
 
 Pure: time is passed in; the same cycle runs in the exploration worker and in the lockstep loop.
 """
@@ -67,10 +69,12 @@ class PlanningCycle:
         self._done_count = 0
         self._reconnect_moves = 0
         self._reconnect_to: FloatArray | None = None  # target of the straight move being flown
+        self._goal_blocks = True  # a reached or abandoned goal blocks its surroundings (not a bridge)
+        self._bridged: list[FloatArray] = []  # unreachable spheres a bridge viewpoint has looked at
 
     def abandon_goal(self, block: bool = True) -> None:
         """Drop the current goal (for example after a collision stop on its path), blocking it if asked."""
-        if self.goal is not None and block:
+        if self.goal is not None and block and self._goal_blocks:
             self.explorer.mark_reached(self.goal)
         self.goal = None
 
@@ -96,10 +100,7 @@ class PlanningCycle:
         plan = self.explorer.plan(snapshot, p, yaw, now)
         if plan.status == PlanStatus.GOAL and plan.viewpoint is not None and plan.path is not None:
             self._done_count = 0
-            self.goal = plan.viewpoint
-            self._goal_deadline = now + self.options.goal_timeout_base + self.options.goal_timeout_per_metre * (
-                plan.path.length
-            )
+            self._set_goal(plan.viewpoint, plan.path, now, blocks=True)
             return CycleDecision(CycleStatus.FOLLOW, now, plan.path, plan.viewpoint, True, reached, plan)
         if plan.status == PlanStatus.DONE:
             self._done_count += 1
@@ -113,6 +114,9 @@ class PlanningCycle:
                     self._done_count = 0
                     return CycleDecision(CycleStatus.FOLLOW, now, move, reached=reached, plan=plan,
                                          reason="part of the map is unreachable: a straight move to it")
+                decision = self._bridge(snapshot, p, now, reached, plan)
+                if decision is not None:
+                    return decision
                 return CycleDecision(CycleStatus.DONE, now, reached=reached, plan=plan, reason=plan.reason)
             return CycleDecision(CycleStatus.HOLD, now, reached=reached, plan=plan, reason=plan.reason)
         move = self._escape(snapshot, p, yaw)
@@ -120,12 +124,39 @@ class PlanningCycle:
             return CycleDecision(CycleStatus.FOLLOW, now, move, reached=reached, plan=plan, reason=plan.reason)
         return CycleDecision(CycleStatus.HOLD, now, reached=reached, plan=plan, reason=plan.reason)
 
+    def _set_goal(self, viewpoint: Viewpoint, path: PlannedPath, now: float, blocks: bool) -> None:
+        self.goal = viewpoint
+        self._goal_blocks = blocks
+        self._goal_deadline = now + self.options.goal_timeout_base + self.options.goal_timeout_per_metre * path.length
+
+    def _bridge(self, snapshot: MapSnapshot, p: FloatArray, now: float, reached: Viewpoint | None,
+                plan: ExplorationPlan) -> CycleDecision | None:
+        """A goal that looks across the narrowest gap to an unreachable part of the map, if any is left.
+
+        It counts against ``RECONNECT_MOVES`` and does not block its surroundings when reached: once the
+        gap is mapped, viewpoints there must stay available.
+        """
+        if self._reconnect_moves >= RECONNECT_MOVES:
+            return None
+        tried = np.array(self._bridged).reshape(-1, 3)
+        bridge = self.explorer.bridge_viewpoint(snapshot, p, tried)
+        path = None if bridge is None else self.explorer.plan_home(snapshot, p, bridge.viewpoint.position, fenced=True)
+        if bridge is None or path is None:
+            return None
+        self._reconnect_moves += 1
+        self._bridged.append(bridge.across)
+        self._done_count = 0
+        self._set_goal(bridge.viewpoint, path, now, blocks=False)
+        return CycleDecision(CycleStatus.FOLLOW, now, path, bridge.viewpoint, True, reached, plan,
+                             reason=f"the map looks done but has a {bridge.gap:.1f} m gap: a viewpoint across it")
+
     def _check_reached(self, p: FloatArray, now: float) -> Viewpoint | None:
         goal = self.goal
         if goal is None:
             return None
         if np.linalg.norm(goal.position - p) <= self.explorer.options.reaching_distance:
-            self.explorer.mark_reached(goal)
+            if self._goal_blocks:
+                self.explorer.mark_reached(goal)
             self.goal = None
             return goal
         if now > self._goal_deadline:

@@ -24,7 +24,7 @@ class OvdeOptions:
     min_elevation: float = option(-1.5708, lo=-1.5708, hi=1.5708, unit="rad",
                                   doc="no virtual points on rays below this elevation (-pi/2: off, as in the paper)")
     obstacle_cone_angle: float = option(
-        0.3, lo=0.0, hi=1.0, unit="rad", doc="a tracked point within this angle of the ray vetoes the virtual point"
+        0.15, lo=0.0, hi=1.0, unit="rad", doc="a tracked point within this angle of the ray vetoes the virtual point"
     )
     bearing_noise: float = option(
         1.0, lo=0.0, hi=20.0, unit="px", doc="feature bearing noise for the parallax needed to reach depth std gamma"

@@ -10,9 +10,7 @@ over the central ``image_fraction`` of the image, unprojected through the frame'
   ``sigma_theta = bearing_noise / fx`` (rad): two rays with bearing noise sigma_theta meeting at angle
   beta locate a point at range d with depth std ``sigma_d ~= sqrt(2) * d * sigma_theta / beta``, and
   the map accepts SLAM points only with ``sigma_d < gamma``;
-* no tracked point (of any quality) lies within ``obstacle_cone_angle`` of its viewing ray (the default
-  0.3 rad is about twice the mean spacing of 250 tracks over the fisheye image: with 0.15 rad, virtual
-  rays passed between the tracked features of a sparsely textured roof and opened free space through it);
+* no tracked point (of any quality) lies within ``obstacle_cone_angle`` of its viewing ray;
 * its pixel lies outside the Delaunay triangulation of the real points (those give better depth);
 * its ray does not point below ``min_elevation`` (world frame; off by default, as in the paper). The
   paper's assumption "no point detected in that direction, so it is free" fails on textureless

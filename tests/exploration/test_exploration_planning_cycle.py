@@ -126,3 +126,37 @@ def test_no_straight_move_to_an_unreachable_part_that_leaves_the_spheres():
     snap = snapshot_from_spheres([[0.0, 0, 0], [6.0, 0, 0]], [1.9, 1.9])  # 2.2 m of unknown between them
     assert cycle.explorer.reconnect_target(snap, np.zeros(3)) is not None
     assert cycle.step(snap, np.zeros(3), 0.0, 0.0).status == CycleStatus.DONE
+
+
+def two_tunnels(gap: float) -> MapSnapshot:
+    """Two sphere corridors along x whose free balls (radius 1.7) are ``gap`` apart between x = 10 and the next."""
+    a_c, a_r = corridor(10.0, radius=2.5)
+    b_c, b_r = corridor(10.0, radius=2.5)
+    b_c = b_c + [10.0 + 3.4 + gap, 0.0, 0.0]
+    return snapshot_from_spheres(np.vstack([a_c, b_c]), np.concatenate([a_r, b_r]))
+
+
+def test_bridge_viewpoint_faces_the_narrowest_gap_from_inside_the_reachable_ball():
+    explorer = make_cycle().explorer
+    bridge = explorer.bridge_viewpoint(two_tunnels(2.6), np.zeros(3))
+    assert bridge is not None
+    np.testing.assert_allclose(bridge.viewpoint.position, [10.0 + 0.9 * 1.7, 0.0, 0.0], atol=1e-9)
+    assert bridge.viewpoint.heading == pytest.approx(0.0)
+    assert bridge.gap == pytest.approx(2.6)
+    np.testing.assert_allclose(bridge.across, [16.0, 0.0, 0.0])
+    assert explorer.bridge_viewpoint(two_tunnels(4.5), np.zeros(3)) is None  # wider than BRIDGE_GAP
+    assert explorer.bridge_viewpoint(two_tunnels(2.6), np.array([10.0, 0, 0])) is None  # no room to approach it
+    assert explorer.bridge_viewpoint(two_tunnels(2.6), np.zeros(3), tried=np.array([[16.0, 0, 0]])) is None
+
+
+def test_done_with_a_gap_in_the_graph_flies_to_a_bridge_viewpoint_once_without_blocking_it():
+    cycle = make_cycle(done_confirmations=1)
+    snap = two_tunnels(2.6)
+    first = cycle.step(snap, np.zeros(3), 0.0, 0.0)
+    assert first.status == CycleStatus.FOLLOW and first.new_goal and first.viewpoint is not None
+    assert "gap" in first.reason
+    np.testing.assert_allclose(first.path.waypoints[-1], [11.53, 0.0, 0.0], atol=1e-9)
+    at_bridge = cycle.step(snap, np.array([11.5, 0.0, 0.0]), 0.0, 10.0)
+    assert at_bridge.reached is not None
+    assert cycle.explorer.blocked_viewpoints == ()  # views across the gap stay available once it is mapped
+    assert at_bridge.status == CycleStatus.DONE  # that gap was looked at; no other gap is narrow enough
