@@ -27,6 +27,7 @@ import asyncio
 import contextlib
 import logging
 import math
+import os
 import signal
 import threading
 import time
@@ -80,6 +81,8 @@ from monospheres_daemon.workers import (
 log = logging.getLogger(__name__)
 
 CHECKPOINT_NAME = "map.npz"
+#: A checkpoint found when the daemon starts is kept under this name and not loaded.
+PREVIOUS_CHECKPOINT_NAME = "map.previous.npz"
 #: Seconds between autostart attempts while the mission is idle and has not flown.
 AUTOSTART_RETRY_S = 5.0
 #: Seconds between vehicle connection attempts.
@@ -103,6 +106,23 @@ def exploration_bounds(settings: Settings) -> Box:
 
         return load_world(settings.sim.world).bounds
     return Box(np.asarray(d.bounds_lo), np.asarray(d.bounds_hi))
+
+
+def set_aside_previous_map(state_dir: Path) -> Path | None:
+    """Move a map checkpoint left by an earlier daemon run to ``PREVIOUS_CHECKPOINT_NAME``; its new path.
+
+    The map is in the world frame of the VIO session that built it. A new daemon run (a reboot, a new
+    flight, a new ``monospheres sim``) comes with a new VIO session whose world frame starts at the new
+    take-off pose, so the old spheres would claim free space in the wrong places. The mapping worker
+    therefore starts empty; only its restarts within this run load the checkpoint. The old file is
+    kept, not deleted, for inspection.
+    """
+    current = Path(state_dir) / CHECKPOINT_NAME
+    if not current.exists():
+        return None
+    previous = current.with_name(PREVIOUS_CHECKPOINT_NAME)
+    os.replace(current, previous)
+    return previous
 
 
 class Daemon:
@@ -209,6 +229,10 @@ class Daemon:
                 self._loop.add_signal_handler(sig, self.request_stop)
         try:
             self.state_dir.mkdir(parents=True, exist_ok=True)
+            previous = set_aside_previous_map(self.state_dir)
+            if previous is not None:
+                log.warning("a map checkpoint from an earlier run was set aside as %s (a new run maps afresh)",
+                            previous)
             self._session = zenoh.open(self._zenoh_config)
             self._telemetry = TelemetryPublisher(self._session, self.keys, self.options.telemetry)
             self._subscribe()

@@ -1,4 +1,5 @@
-"""``monospheres run`` as a process against the SITL vehicle: SIGTERM saves the map and exits 0."""
+"""``monospheres run`` as a process against the SITL vehicle: an earlier run's map is set aside, SIGTERM saves
+the map and exits 0."""
 
 from __future__ import annotations
 
@@ -48,6 +49,10 @@ def test_sigterm_saves_the_map_and_exits_cleanly(tmp_path: Path):
     config.write_text(f"vehicle:\n  connection_url: udpin://127.0.0.1:{mav_port}\n"
                       f"daemon:\n  zenoh_listen: [{loopback_endpoint(zenoh_port)}]\n  checkpoint_period: 600.0\n")
     state_dir = tmp_path / "state"
+    state_dir.mkdir()
+    stale = state_dir / "map.npz"  # left by an earlier run, in another VIO session's world frame
+    SphereMap(load_settings().mapping).save(stale)
+    stale_bytes = stale.read_bytes()
     cli = [sys.executable, "-m", "monospheres_daemon.cli"]
     sitl = subprocess.Popen([*cli, "sitl", "--port", str(mav_port), "--control-port", "0", "--truth-port", "0"],
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
@@ -94,6 +99,7 @@ def test_sigterm_saves_the_map_and_exits_cleanly(tmp_path: Path):
         map_sub.undeclare()
         os.kill(daemon.pid, signal.SIGTERM)
         assert daemon.wait(20) == 0, daemon.stderr.read() if daemon.stderr else ""
+        assert (state_dir / "map.previous.npz").read_bytes() == stale_bytes  # set aside, not loaded
         saved = SphereMap.load(state_dir / "map.npz", settings.mapping)
         assert saved.version >= 3
         assert len(saved.snapshot().obstacle_points) > 0
