@@ -51,9 +51,10 @@ from monospheres_daemon.daemon_core import (
     VehicleCall,
     mission_inputs,
 )
+from monospheres_daemon.exploration.path_slope import slope_limit_warning
 from monospheres_daemon.exploration.planning_cycle import CycleStatus
 from monospheres_daemon.exploration.viewpoint_blocking import Viewpoint
-from monospheres_daemon.geometry import Box, FloatArray, RigidTransform
+from monospheres_daemon.geometry import Box, CameraModel, FloatArray, RigidTransform
 from monospheres_daemon.ground_station_commands import ArgValue, AsyncioCommandBridge, CommandReply, CommandServer
 from monospheres_daemon.loop_watchdog import LoopWatchdog
 from monospheres_daemon.mapping.snapshot import MapSnapshot
@@ -191,6 +192,7 @@ class Daemon:
         self._restore: tuple[Viewpoint, ...] = ()
         self._map_busy = False
         self._plan_busy = False
+        self._checked_camera: CameraModel | None = None
         self._map_gate = RateGate(1.0 / self.options.mapping_rate)
         self._plan_gate = RateGate(1.0 / settings.exploration.replan_rate)
         self._home_gate = RateGate(self.options.home_plan_period)
@@ -370,7 +372,17 @@ class Daemon:
         elif isinstance(msg, wire.VioStatus):
             self.inbox.offer_status(msg.status, received_at)
         elif isinstance(msg, VioFrame) and self.inbox.offer_frame(msg, received_at):
+            self._check_camera(msg.camera)
             self._safety_check(msg)
+
+    def _check_camera(self, camera: CameraModel) -> None:
+        """Warn once per camera model whose field of view the path slope limit does not fit."""
+        if camera == self._checked_camera:
+            return
+        self._checked_camera = camera
+        warning = slope_limit_warning(self.settings.exploration.max_path_slope, camera)
+        if warning is not None:
+            self._event(wire.EventLevel.WARNING, warning)
 
     def _safety_check(self, frame: VioFrame) -> None:
         if not self.core.streaming:

@@ -227,6 +227,11 @@ class CameraModel:
             rays = np.stack([xn, yn, np.ones_like(xn)], axis=1)
         return rays / np.linalg.norm(rays, axis=1, keepdims=True)
 
+    def vertical_half_fov(self) -> float:
+        """Angle (rad) from the optical axis to the nearer of the image's top and bottom edges, at column cx."""
+        rays = self.unproject(np.array([[self.cx, 0.0], [self.cx, self.height - 1.0]]))
+        return float(np.arccos(np.clip(rays[:, 2], -1.0, 1.0)).min())
+
     def in_fov(self, points_cam: FloatArray, margin_px: float = 0.0) -> BoolArray:
         """Whether camera-frame points project inside the image (shrunk by ``margin_px``)."""
         uv, valid = self.project(points_cam)

@@ -116,3 +116,10 @@ def test_box_contains_and_shrink():
     assert (box.shrink(5.0).size > 0).all()
     with pytest.raises(ValueError, match="lo < hi"):
         Box([0, 0, 0], [0, 1, 1])
+
+
+def test_vertical_half_fov_of_pinhole_and_fisheye_cameras():
+    pinhole = CameraModel("pinhole", 640, 480, 320.0, 320.0, 320.0, 240.0)
+    assert pinhole.vertical_half_fov() == pytest.approx(np.arctan(239.0 / 320.0))  # the bottom edge is nearer
+    fisheye = CameraModel("equidistant", 752, 480, 227.4, 227.4, 376.0, 240.0)
+    assert fisheye.vertical_half_fov() == pytest.approx(239.0 / 227.4)  # equidistant: angle = radius / f

@@ -19,7 +19,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from monospheres_daemon.geometry import BoolArray, FloatArray
+from monospheres_daemon.geometry import BoolArray, CameraModel, FloatArray
 
 #: A steep segment that climbs or descends less than this (m) is flown as it is.
 MIN_FOLDED_RISE = 0.5
@@ -27,6 +27,8 @@ MIN_FOLDED_RISE = 0.5
 MAX_FOLDS = 4
 #: Horizontal directions tried for a vertical segment, evenly spaced from the preferred one.
 VERTICAL_DIRECTIONS = 8
+#: The slope limit should stay this far (rad, 15 degrees) inside the camera's vertical half field of view.
+FOV_MARGIN = 0.26
 #: Legs are made this much flatter than ``max_slope`` so that they pass the slope test with rounding.
 _SLOPE_SLACK = 1.02
 
@@ -38,6 +40,17 @@ def is_steep(start: FloatArray, end: FloatArray, max_slope: float) -> bool:
     d = np.asarray(end, dtype=np.float64) - np.asarray(start, dtype=np.float64)
     rise = abs(float(d[2]))
     return rise > MIN_FOLDED_RISE and rise > math.tan(max_slope) * math.hypot(d[0], d[1]) + 1e-9
+
+
+def slope_limit_warning(max_slope: float, camera: CameraModel) -> str | None:
+    """Why ``max_slope`` (rad) is too steep for ``camera``, or ``None`` if it stays :data:`FOV_MARGIN` inside
+    the camera's vertical half field of view."""
+    half = camera.vertical_half_fov()
+    if max_slope <= half - FOV_MARGIN:
+        return None
+    return (f"exploration.max_path_slope {math.degrees(max_slope):.0f} deg is too steep for this camera "
+            f"(+-{math.degrees(half):.0f} deg vertical field of view): set it to at most "
+            f"{math.degrees(half - FOV_MARGIN):.0f} deg ({half - FOV_MARGIN:.2f} rad), or steep paths are flown blind")
 
 
 def limit_slope(waypoints: FloatArray, segments_free: SegmentTest, max_slope: float) -> FloatArray:

@@ -5,8 +5,9 @@ from exploration_maps import max_free_violation, polyline_corridor, snapshot_fro
 
 from monospheres_daemon.exploration.free_space import segments_in_balls
 from monospheres_daemon.exploration.options import ExplorationOptions
-from monospheres_daemon.exploration.path_slope import MIN_FOLDED_RISE, is_steep, limit_slope
+from monospheres_daemon.exploration.path_slope import MIN_FOLDED_RISE, is_steep, limit_slope, slope_limit_warning
 from monospheres_daemon.exploration.sphere_graph_planner import plan_path
+from monospheres_daemon.geometry import CameraModel
 
 SLOPE = math.radians(45.0)
 VR = 0.8
@@ -80,3 +81,12 @@ def test_planner_folds_a_descent_through_a_sphere_column_and_the_option_turns_it
     assert folded.length > 12.0 * math.sqrt(2.0) - 1e-6  # 45-degree legs are at least sqrt(2) times the drop
     straight = plan_path(snap, start, goal, ExplorationOptions(max_path_slope=math.pi / 2), VR)
     assert straight is not None and len(straight.waypoints) == 2
+
+
+def test_the_slope_limit_is_checked_against_the_cameras_vertical_field_of_view():
+    fisheye = CameraModel("equidistant", 752, 480, 227.4, 227.4, 376.0, 240.0)  # +-60 deg
+    pinhole = CameraModel("pinhole", 640, 480, 320.0, 320.0, 320.0, 240.0)  # +-37 deg
+    assert slope_limit_warning(ExplorationOptions().max_path_slope, fisheye) is None
+    warning = slope_limit_warning(ExplorationOptions().max_path_slope, pinhole)
+    assert warning is not None and "max_path_slope" in warning and "22 deg" in warning
+    assert slope_limit_warning(math.radians(20.0), pinhole) is None
