@@ -171,16 +171,11 @@ class Explorer:
         tunnel can leave the vehicle's sphere unconnected to the rest: no viewpoint is reachable then,
         though the map is far from explored.
         """
-        p = np.asarray(position, dtype=np.float64).reshape(-1)
-        graph = self._map(snapshot).graph
-        search = graph.search(p) if p.shape == (3,) and np.isfinite(p).all() else None
-        if search is None:
+        split = self._split_graph(snapshot, position)
+        if split is None:
             return None
-        cut_off = np.ones(len(graph), dtype=bool)
-        cut_off[search.reachable] = False
-        if not cut_off.any():
-            return None
-        others = graph.centers[cut_off]
+        p, graph, _, far = split
+        others = graph.centers[far]
         return others[int(np.argmin(np.linalg.norm(others - p, axis=1)))].copy()
 
     def bridge_viewpoint(self, snapshot: MapSnapshot, position: FloatArray,
@@ -195,17 +190,10 @@ class Explorer:
         no such gap. A map whose graph fell apart (spheres shrink as points arrive) can hide most of the
         frontiers behind such a gap while it looks done.
         """
-        p = np.asarray(position, dtype=np.float64).reshape(-1)
-        graph = self._map(snapshot).graph
-        search = graph.search(p) if p.shape == (3,) and np.isfinite(p).all() else None
-        if search is None:
+        split = self._split_graph(snapshot, position)
+        if split is None:
             return None
-        cut_off = np.ones(len(graph), dtype=bool)
-        cut_off[search.reachable] = False
-        far = np.flatnonzero(cut_off)
-        near = search.reachable
-        if len(far) == 0 or len(near) == 0:
-            return None
+        p, graph, near, far = split
         if tried is not None and len(tried):
             done = cKDTree(np.asarray(tried, dtype=np.float64).reshape(-1, 3)).query(graph.centers[far])[0]
             far = far[done > BRIDGE_GAP]
@@ -226,6 +214,21 @@ class Explorer:
         i, j = np.unravel_index(int(np.argmin(np.where(ok, gap, np.inf))), gap.shape)
         view = Viewpoint(spots[i, j].copy(), float(np.arctan2(unit[i, j, 1], unit[i, j, 0])))
         return Bridge(view, graph.centers[far[i]].copy(), float(gap[i, j]))
+
+    def _split_graph(self, snapshot: MapSnapshot, position: FloatArray
+                     ) -> tuple[FloatArray, SphereGraph, np.ndarray, np.ndarray] | None:
+        """``(position, graph, reachable, unreachable)`` graph indices from ``position`` ``(3,)``; ``None`` if
+        the vehicle is in no usable sphere, or if it reaches every usable sphere."""
+        p = np.asarray(position, dtype=np.float64).reshape(-1)
+        graph = self._map(snapshot).graph
+        search = graph.search(p) if p.shape == (3,) and np.isfinite(p).all() else None
+        if search is None:
+            return None
+        cut_off = np.ones(len(graph), dtype=bool)
+        cut_off[search.reachable] = False
+        if not cut_off.any():
+            return None
+        return p, graph, search.reachable, np.flatnonzero(cut_off)
 
     def plan_home(self, snapshot: MapSnapshot, position: FloatArray, home: FloatArray,
                   fenced: bool = False, partial: bool = False) -> PlannedPath | None:
