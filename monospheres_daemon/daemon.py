@@ -435,7 +435,7 @@ class Daemon:
         home_wanted = decision.plan is PlanKind.HOME or (self.home is not None and self.core.streaming)
         if self.home is not None and home_wanted and self._home_gate.due(now):
             self._plan_busy = True
-            self.exploration.submit(HomeRequest(self.snapshot, position, self.home, now))
+            self.exploration.submit(HomeRequest(self.snapshot, position, self.home, now, yaw))
             return
         if decision.plan is PlanKind.EXPLORE and self._plan_gate.due(now):
             self._plan_busy = True

@@ -104,10 +104,13 @@ class PlanReply:
 
 @dataclass(frozen=True)
 class HomeRequest:
+    """A path home at daemon time ``now`` (s) for the vehicle at ``position`` (world, m) with ``yaw`` (rad)."""
+
     snapshot: MapSnapshot
     position: FloatArray
     home: FloatArray
     now: float
+    yaw: float | None = None
 
 
 @dataclass(frozen=True)
@@ -216,7 +219,8 @@ class ExplorationService:
             decision = self.cycle.step(request.snapshot, request.position, request.yaw, request.now)
             return PlanReply(decision, self.explorer.blocked_viewpoints)
         if isinstance(request, HomeRequest):
-            path = self.explorer.plan_home(request.snapshot, request.position, request.home, partial=True)
+            path = self.explorer.plan_home(request.snapshot, request.position, request.home, partial=True,
+                                           yaw=request.yaw)
             return HomeReply(path, request.now)
         return WorkerError(type(request).__name__, "not an exploration request")
 

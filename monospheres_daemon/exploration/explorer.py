@@ -124,8 +124,9 @@ class Explorer:
     def plan(self, snapshot: MapSnapshot, position: FloatArray, yaw: float, now: float) -> ExplorationPlan:
         """One iteration from the vehicle at ``position`` ``(3,)`` with ``yaw`` (rad) at time ``now`` (s).
 
-        ``yaw`` and ``now`` do not change the choice (the heading policy lies with the controller); a
-        non-finite ``yaw`` is still refused as a broken pose.
+        ``yaw`` does not change the choice of goal (the heading policy lies with the controller), only where
+        a steep first segment of the path folds to first (:func:`path_slope.limit_slope`); ``now`` changes
+        nothing. A non-finite ``yaw`` is refused as a broken pose.
         """
         clock = self._clock
         t0 = clock()
@@ -134,7 +135,7 @@ class Explorer:
         if p.shape != (3,) or not np.isfinite(p).all() or not np.isfinite(yaw):
             return self._stop(PlanStatus.NO_START, "vehicle pose is not finite", 0, t0, timings)
         cache = self._map(snapshot)
-        search = cache.graph.search(p)
+        search = cache.graph.search(p, yaw)
         timings["graph"] = (clock() - t0) * 1e3
         if search is None:
             reason = "map has no usable sphere" if len(cache.graph) == 0 else "vehicle is in no usable sphere"
@@ -231,8 +232,10 @@ class Explorer:
         return p, graph, search.reachable, np.flatnonzero(cut_off)
 
     def plan_home(self, snapshot: MapSnapshot, position: FloatArray, home: FloatArray,
-                  fenced: bool = False, partial: bool = False) -> PlannedPath | None:
+                  fenced: bool = False, partial: bool = False, yaw: float | None = None) -> PlannedPath | None:
         """Path from ``position`` to ``home`` (both ``(3,)``, m); ``None`` if there is none.
+
+        ``yaw`` (rad) is the vehicle's heading, where a steep first segment folds to first.
 
         When home itself is outside the free space but within ``cycle.rejoin_distance`` of a reachable
         free ball, the path goes through that ball and ends with a straight segment to home; likewise,
@@ -248,17 +251,18 @@ class Explorer:
         h = np.asarray(home, dtype=np.float64).reshape(-1)
         if p.shape != (3,) or h.shape != (3,) or not (np.isfinite(p).all() and np.isfinite(h).all()):
             return None
-        path = self._route_home(self._map(snapshot).graph, p, h, partial)
+        path = self._route_home(self._map(snapshot).graph, p, h, partial, yaw)
         if path is None or (fenced and not self._inside_fence(path.waypoints)):
             return None
         return path
 
-    def _route_home(self, graph: SphereGraph, p: FloatArray, h: FloatArray, partial: bool) -> PlannedPath | None:
-        search = graph.search(p)
+    def _route_home(self, graph: SphereGraph, p: FloatArray, h: FloatArray, partial: bool,
+                    yaw: float | None) -> PlannedPath | None:
+        search = graph.search(p, yaw)
         outside = search is None
         if outside:  # the vehicle is in no free ball: start with a straight segment into the nearest one
             entry = self._ball_point_near(graph, p, np.arange(len(graph)), depth=0.9)
-            search = None if entry is None else graph.search(entry)
+            search = None if entry is None else graph.search(entry, yaw)
             if search is None:
                 return None
         path = graph.route(search, h)

@@ -5,9 +5,14 @@ camera sees only a band of elevations (the simulated one about +-60 degrees), so
 segment is flown blind, onto a roof or into a ceiling that was never in view. Each segment of a planned
 path that climbs or descends more steeply than ``max_slope`` (rad above or below the horizontal) by
 more than :data:`MIN_FOLDED_RISE` is replaced by a zigzag of ``2k`` legs (``k`` = 1 to
-:data:`MAX_FOLDS`) at exactly ``max_slope``: each leg goes out sideways and comes back to the original
-segment, so the vehicle faces, and sees, where it is going. A zigzag is used only if every leg passes the
-caller's free-space test; where none fits, the steep segment is kept.
+:data:`MAX_FOLDS`) no steeper than ``max_slope``: each leg goes out to one side and comes back to the
+original segment, so the vehicle faces, and sees, where it is going. A zigzag is used only if every leg
+passes the caller's free-space test; where none fits, the steep segment is kept.
+
+The first fold goes out along a preferred horizontal direction where it fits: the vehicle's heading for
+the path's first segment, the previous leg's direction for later ones. Re-planning from a point on a
+leg then continues that leg instead of starting a new fold across it (which, re-planned at every tick,
+bent a descent into a tight helix): a descent becomes out-and-back legs in one vertical plane.
 
 World frame ENU, metres and radians. Pure.
 """
@@ -53,17 +58,22 @@ def slope_limit_warning(max_slope: float, camera: CameraModel) -> str | None:
             f"{math.degrees(half - FOV_MARGIN):.0f} deg ({half - FOV_MARGIN:.2f} rad), or steep paths are flown blind")
 
 
-def limit_slope(waypoints: FloatArray, segments_free: SegmentTest, max_slope: float) -> FloatArray:
+def limit_slope(waypoints: FloatArray, segments_free: SegmentTest, max_slope: float,
+                heading: float | None = None) -> FloatArray:
     """``(K', 3)`` waypoints: ``waypoints`` ``(K, 3)`` with every steep segment folded where it fits.
 
     ``segments_free(starts, ends)`` tells for ``(N, 3)`` segment ends whether each segment lies in free
-    space. ``max_slope >= pi/2`` returns the path unchanged.
+    space. ``heading`` (rad, ENU yaw) is the vehicle's heading at the first waypoint, the direction a fold
+    of the first segment goes out to first; ``None`` or non-finite for none. ``max_slope >= pi/2`` returns
+    the path unchanged.
     """
     w = np.asarray(waypoints, dtype=np.float64).reshape(-1, 3)
     if len(w) < 2 or max_slope >= math.pi / 2:
         return w
     out = [w[0]]
-    previous = None  # horizontal direction of the last leg flown, preferred for a vertical segment
+    # horizontal direction the vehicle flies in at the current waypoint, preferred for the next fold
+    previous = None if heading is None or not math.isfinite(heading) else np.array([math.cos(heading),
+                                                                                    math.sin(heading)])
     for a, b in zip(w[:-1], w[1:], strict=True):
         if is_steep(a, b, max_slope):
             folds = _fold(a, b, segments_free, max_slope, previous)
@@ -78,31 +88,48 @@ def limit_slope(waypoints: FloatArray, segments_free: SegmentTest, max_slope: fl
 
 def _fold(a: FloatArray, b: FloatArray, segments_free: SegmentTest, max_slope: float,
           previous: FloatArray | None) -> list[FloatArray] | None:
-    """The inner points of the first zigzag from ``a`` to ``b`` whose legs are free, fewest folds first."""
+    """The inner points of the first zigzag from ``a`` to ``b`` whose legs are free, fewest folds first.
+
+    With ``k`` folds, each fold climbs or descends ``d / k`` of the segment ``d``: an out leg to a point
+    off the segment, then a back leg to the segment; each leg must run at least ``leg_run`` horizontally.
+    """
     d = b - a
-    run = math.hypot(d[0], d[1])
     tan = math.tan(max_slope) / _SLOPE_SLACK
     for k in range(1, MAX_FOLDS + 1):
-        leg_run = abs(d[2]) / (2 * k) / tan  # horizontal length each leg needs
-        along = run / (2 * k)
-        offset = math.sqrt(max(leg_run**2 - along**2, 0.0))
-        for side in _sideways(d, previous):
-            fractions = np.arange(1, 2 * k) / (2 * k)
-            inner = a + fractions[:, None] * d
-            inner[::2] += offset * side  # the odd points (out) are sideways, the even ones back on the segment
+        leg_run = abs(d[2]) / (2 * k) / tan
+        step = d / k
+        starts = a + np.arange(k)[:, None] * step
+        for out in _out_legs(step[:2], leg_run, previous):
+            tips = starts + np.array([out[0], out[1], step[2] / 2.0])
+            inner = np.empty((2 * k - 1, 3))
+            inner[0::2], inner[1::2] = tips, starts[1:]
             legs = np.vstack([a, inner, b])
             if segments_free(legs[:-1], legs[1:]).all():
                 return list(inner)
     return None
 
 
-def _sideways(d: FloatArray, previous: FloatArray | None) -> list[FloatArray]:
-    """Horizontal unit directions to fold towards: both perpendiculars of a sloped segment, or evenly
-    spread directions (the previous leg's first) for a vertical one."""
-    run = math.hypot(d[0], d[1])
+def _out_legs(w: FloatArray, leg_run: float, previous: FloatArray | None) -> list[FloatArray]:
+    """Horizontal vectors ``(2,)`` of the out leg of a fold whose horizontal progress is ``w`` ``(2,)``, in
+    the order they are tried; out and back legs (``out`` and ``w - out``) both run at least ``leg_run``.
+
+    First along the preferred direction ``previous`` and its reverse (a zigzag in the vertical plane the
+    vehicle flies in); then, for a sloped segment, the two symmetric folds across it; for a vertical one,
+    the other directions around the preferred one.
+    """
+    legs = []
+    if previous is not None:
+        for e in (previous, -previous):
+            c = float(w @ e)
+            # the shortest out leg along e whose back leg |w - s e| is long enough
+            s = leg_run if 2.0 * leg_run * c <= w @ w else c + math.sqrt(max(c * c - w @ w + leg_run**2, 0.0))
+            legs.append(s * e)
+    run = float(np.hypot(*w))
     if run > 1e-6:
-        n = np.array([-d[1], d[0], 0.0]) / run
-        return [n, -n]
+        n = np.array([-w[1], w[0]]) / run
+        m = math.sqrt(max(leg_run**2 - run**2 / 4.0, 0.0))
+        return [*legs, w / 2.0 + m * n, w / 2.0 - m * n]
     start = 0.0 if previous is None else math.atan2(previous[1], previous[0])
     angles = start + 2 * math.pi * np.arange(VERTICAL_DIRECTIONS) / VERTICAL_DIRECTIONS
-    return [np.array([math.cos(t), math.sin(t), 0.0]) for t in angles]
+    around = [leg_run * np.array([math.cos(t), math.sin(t)]) for t in angles]
+    return [*legs, *around[1:VERTICAL_DIRECTIONS // 2], *around[VERTICAL_DIRECTIONS // 2 + 1:]] if legs else around

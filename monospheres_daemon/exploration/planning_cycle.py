@@ -85,7 +85,7 @@ class PlanningCycle:
             return CycleDecision(CycleStatus.HOLD, now, reason="vehicle pose is not finite")
         reached = self._check_reached(p, now)
         if self.goal is not None:
-            path = self.explorer.plan_home(snapshot, p, self.goal.position, fenced=True)
+            path = self.explorer.plan_home(snapshot, p, self.goal.position, fenced=True, yaw=yaw)
             if path is not None:
                 return CycleDecision(CycleStatus.FOLLOW, now, path, self.goal, reached=reached)
             self.abandon_goal(block=True)
@@ -114,7 +114,7 @@ class PlanningCycle:
                     self._done_count = 0
                     return CycleDecision(CycleStatus.FOLLOW, now, move, reached=reached, plan=plan,
                                          reason="part of the map is unreachable: a straight move to it")
-                decision = self._bridge(snapshot, p, now, reached, plan)
+                decision = self._bridge(snapshot, p, yaw, now, reached, plan)
                 if decision is not None:
                     return decision
                 return CycleDecision(CycleStatus.DONE, now, reached=reached, plan=plan, reason=plan.reason)
@@ -129,7 +129,7 @@ class PlanningCycle:
         self._goal_blocks = blocks
         self._goal_deadline = now + self.options.goal_timeout_base + self.options.goal_timeout_per_metre * path.length
 
-    def _bridge(self, snapshot: MapSnapshot, p: FloatArray, now: float, reached: Viewpoint | None,
+    def _bridge(self, snapshot: MapSnapshot, p: FloatArray, yaw: float, now: float, reached: Viewpoint | None,
                 plan: ExplorationPlan) -> CycleDecision | None:
         """A goal that looks across the narrowest gap to an unreachable part of the map, if any is left.
 
@@ -140,7 +140,8 @@ class PlanningCycle:
             return None
         tried = np.array(self._bridged).reshape(-1, 3)
         bridge = self.explorer.bridge_viewpoint(snapshot, p, tried)
-        path = None if bridge is None else self.explorer.plan_home(snapshot, p, bridge.viewpoint.position, fenced=True)
+        path = None if bridge is None else self.explorer.plan_home(snapshot, p, bridge.viewpoint.position,
+                                                                   fenced=True, yaw=yaw)
         if bridge is None or path is None:
             return None
         self._reconnect_moves += 1

@@ -76,11 +76,14 @@ class GraphSearch:
         start: ``(3,)`` start position (m).
         costs: ``(N,)`` cost from the start to each usable sphere's centre; ``inf`` if unreachable.
         predecessors: ``(N + 1,)`` predecessor of each node (node ``N`` is the start), negative for none.
+        yaw: the vehicle's heading at the start (rad, ENU), where folds of a steep first segment go first;
+            ``None`` for none.
     """
 
     start: FloatArray
     costs: FloatArray
     predecessors: IntArray
+    yaw: float | None = None
 
     @property
     def reachable(self) -> IntArray:
@@ -148,8 +151,8 @@ class SphereGraph:
         inside = np.linalg.norm(self.centers[near] - p, axis=1) <= self.free_radii[near] + TOLERANCE
         return near[inside]
 
-    def search(self, start: FloatArray) -> GraphSearch | None:
-        """Dijkstra from ``start`` to every sphere; ``None`` if the start is in no free ball."""
+    def search(self, start: FloatArray, yaw: float | None = None) -> GraphSearch | None:
+        """Dijkstra from ``start`` (heading ``yaw``, rad) to every sphere; ``None`` if the start is in no free ball."""
         p = np.asarray(start, dtype=np.float64).reshape(3)
         first = self.containing(p)
         if len(first) == 0:
@@ -162,7 +165,7 @@ class SphereGraph:
             shape=(n + 1, n + 1),
         )
         costs, predecessors = dijkstra(graph, directed=True, indices=n, return_predecessors=True)
-        return GraphSearch(start=p, costs=costs[:n], predecessors=predecessors.astype(np.int64))
+        return GraphSearch(start=p, costs=costs[:n], predecessors=predecessors.astype(np.int64), yaw=yaw)
 
     def leg_costs(self, search: GraphSearch, points: FloatArray, spheres: IntArray) -> FloatArray:
         """Cost of reaching each of ``(N, 3)`` points through the sphere (graph index) it lies in."""
@@ -186,7 +189,7 @@ class SphereGraph:
         spheres = np.asarray(chain[::-1], dtype=np.int64)
         raw = np.vstack([search.start[None], self._transitions(spheres), g[None]])
         shortened = self._shorten(raw, spheres)
-        waypoints = limit_slope(shortened, self.segments_free, self._max_slope)
+        waypoints = limit_slope(shortened, self.segments_free, self._max_slope, search.yaw)
         length = float(np.linalg.norm(np.diff(waypoints, axis=0), axis=1).sum())
         folding = length - float(np.linalg.norm(np.diff(shortened, axis=0), axis=1).sum())
         return PlannedPath(waypoints=waypoints, length=length, cost=float(totals[best]) + folding,
@@ -262,8 +265,10 @@ def plan_path(
     goal: FloatArray,
     options: ExplorationOptions,
     vehicle_radius: float,
+    yaw: float | None = None,
 ) -> PlannedPath | None:
-    """Path from ``start`` to ``goal`` through the snapshot's free space; ``None`` if there is none.
+    """Path from ``start`` (heading ``yaw``, rad) to ``goal`` through the snapshot's free space; ``None`` if
+    there is none.
 
     ``None`` also for a start or goal that is not finite or lies in no usable sphere's free ball.
     """
@@ -272,5 +277,5 @@ def plan_path(
     if s.shape != (3,) or g.shape != (3,) or not (np.isfinite(s).all() and np.isfinite(g).all()):
         return None
     graph = SphereGraph(snapshot, options, vehicle_radius)
-    search = graph.search(s)
+    search = graph.search(s, yaw)
     return None if search is None else graph.route(search, g)

@@ -83,6 +83,50 @@ def test_planner_folds_a_descent_through_a_sphere_column_and_the_option_turns_it
     assert straight is not None and len(straight.waypoints) == 2
 
 
+def test_a_fold_goes_out_along_the_heading_and_replanning_from_its_leg_continues_it():
+    free = _balls_test([[0.0, 0.0, 4.0]], [8.0])
+    heading = math.radians(30.0)
+    e = np.array([math.cos(heading), math.sin(heading)])
+    for end in ([0.0, 0.0, 0.0], [1.5, -0.5, 0.0]):  # vertical, and steep with a run across the heading
+        path = np.array([[0.0, 0.0, 8.0], end])
+        out = limit_slope(path, free, SLOPE, heading)
+        first = out[1, :2] - out[0, :2]
+        np.testing.assert_allclose(first / np.linalg.norm(first), e, atol=1e-9)
+        assert np.all(_slopes(out) <= SLOPE + 1e-9) and free(out[:-1], out[1:]).all()
+        # a quarter of the way along the first leg, the re-planned fold still heads the same way
+        on_leg = out[0] + 0.25 * (out[1] - out[0])
+        again = limit_slope(np.array([on_leg, end]), free, SLOPE, heading)
+        second = again[1, :2] - again[0, :2]
+        np.testing.assert_allclose(second / np.linalg.norm(second), e, atol=1e-9)
+
+
+def test_replanning_a_descent_at_every_tick_turns_only_at_fold_tips_instead_of_circling():
+    # without a heading, each re-plan from a leg folds across the rest: the descent becomes a tight helix
+    c, r = polyline_corridor([[0.0, 0.0, 8.0], [0.0, 0.0, 0.0]], radius=4.0, spacing=0.7)
+    snap = snapshot_from_spheres(c, r)
+    goal = np.array([0.0, 0.0, 0.5])
+
+    def fly(use_heading: bool) -> tuple[int, float]:
+        p, yaw, turns, flown = np.array([0.0, 0.0, 8.0]), 0.3, 0, 0.0
+        while np.linalg.norm(p - goal) > 0.3 and flown < 40.0:
+            path = plan_path(snap, p, goal, ExplorationOptions(), VR, yaw if use_heading else None)
+            assert path is not None
+            w = path.waypoints
+            assert not any(is_steep(a, b, SLOPE) for a, b in zip(w[:-1], w[1:], strict=True))
+            leg = path.waypoints[1] - p
+            heading = math.atan2(leg[1], leg[0])
+            turns += abs((heading - yaw + math.pi) % (2 * math.pi) - math.pi) > math.radians(1.0)
+            yaw = heading
+            step = min(0.35, float(np.linalg.norm(leg)))  # 0.25 s at 1.4 m/s between re-plans
+            p, flown = p + leg * step / np.linalg.norm(leg), flown + step
+        return turns, flown
+
+    turns, flown = fly(use_heading=True)
+    assert flown < 12.0  # 7.5 m down at 45 degrees is at least 10.6 m
+    assert turns <= 4  # the turns at the tips of the folds (and the last leg to the goal)
+    assert fly(use_heading=False)[0] > 20
+
+
 def test_the_slope_limit_is_checked_against_the_cameras_vertical_field_of_view():
     fisheye = CameraModel("equidistant", 752, 480, 227.4, 227.4, 376.0, 240.0)  # +-60 deg
     pinhole = CameraModel("pinhole", 640, 480, 320.0, 320.0, 320.0, 240.0)  # +-37 deg
