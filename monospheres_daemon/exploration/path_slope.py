@@ -130,6 +130,7 @@ def _out_legs(w: FloatArray, leg_run: float, previous: FloatArray | None) -> lis
         m = math.sqrt(max(leg_run**2 - run**2 / 4.0, 0.0))
         return [*legs, w / 2.0 + m * n, w / 2.0 - m * n]
     start = 0.0 if previous is None else math.atan2(previous[1], previous[0])
-    angles = start + 2 * math.pi * np.arange(VERTICAL_DIRECTIONS) / VERTICAL_DIRECTIONS
-    around = [leg_run * np.array([math.cos(t), math.sin(t)]) for t in angles]
-    return [*legs, *around[1:VERTICAL_DIRECTIONS // 2], *around[VERTICAL_DIRECTIONS // 2 + 1:]] if legs else around
+    # the directions around the preferred one, without it and its reverse if those are tried already
+    turns = [k for k in range(VERTICAL_DIRECTIONS) if not legs or k % (VERTICAL_DIRECTIONS // 2)]
+    angles = start + 2 * math.pi * np.array(turns) / VERTICAL_DIRECTIONS
+    return [*legs, *(leg_run * np.array([math.cos(t), math.sin(t)]) for t in angles)]
