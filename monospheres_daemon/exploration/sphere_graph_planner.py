@@ -2,7 +2,11 @@
 
 The vehicle's centre may be anywhere in a sphere shrunk by the vehicle radius (its *free ball*,
 radius ``r_i - vehicle_radius``). Spheres with ``r_i < min_planning_radius`` are not used, and two
-spheres are connected only if their free balls overlap, so every route can be flown.
+spheres are connected if their free balls overlap, so every route can be flown. Where that leaves the
+graph in parts that the map's edges join through a sphere pair's waist (:mod:`sphere_passage`), the
+widest such waist between each two parts is added as a chain of *waist balls* on the pair's line of
+centres: graph nodes that lie inside the pair (snapshot index -1), so the free space stays a union of
+free balls and every test below stays exact.
 
 Edge cost (the SphereMap criterion, with the sign that prefers clearance)::
 
@@ -30,7 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 from scipy.sparse import csr_matrix
-from scipy.sparse.csgraph import dijkstra
+from scipy.sparse.csgraph import connected_components, dijkstra
 from scipy.spatial import cKDTree
 
 from monospheres_daemon.exploration.free_space import (
@@ -44,6 +48,7 @@ from monospheres_daemon.exploration.options import ExplorationOptions
 from monospheres_daemon.exploration.path_slope import limit_slope
 from monospheres_daemon.geometry import BoolArray, FloatArray
 from monospheres_daemon.mapping.snapshot import MapSnapshot
+from monospheres_daemon.mapping.sphere_passage import passable, waist, waist_balls
 
 IntArray = NDArray[np.int64]
 
@@ -59,7 +64,7 @@ class PlannedPath:
         waypoints: ``(K, 3)`` world positions (m), first the start, last the goal.
         length: polyline length (m).
         cost: clearance-weighted graph cost of the sphere route, plus the length folding added (m).
-        spheres: snapshot indices of the spheres the route passes, in order.
+        spheres: snapshot indices of the spheres the route passes, in order (-1 for a waist ball).
     """
 
     waypoints: FloatArray
@@ -107,18 +112,11 @@ class SphereGraph:
         centers, radii = centers[:n_all], radii[:n_all]
         finite = np.isfinite(centers).all(axis=1) & np.isfinite(radii)
         usable = finite & (radii >= options.min_planning_radius) & (radii - vehicle_radius > 0.0)
-        self.index: IntArray = np.flatnonzero(usable)
-        self.centers: FloatArray = centers[usable]
-        self.radii: FloatArray = radii[usable]
-        self.free_radii: FloatArray = self.radii - vehicle_radius
-        self._shortcut_radii: FloatArray = np.maximum(self.free_radii - options.path_margin, 0.0)
-        self.penalty: FloatArray = 1.0 + options.clearance_weight * _clearance(self.radii, options) ** 2
-        self.tree = cKDTree(self.centers)
-        self._max_free_radius = float(self.free_radii.max()) if len(self.free_radii) else 0.0
-        self._max_slope = options.max_path_slope
+        index = np.flatnonzero(usable)
+        centers, radii = centers[usable], radii[usable]
 
         local = np.full(n_all, -1, dtype=np.int64)
-        local[self.index] = np.arange(len(self.index))
+        local[index] = np.arange(len(index))
         raw = np.asarray(snapshot.edges)
         well_formed = raw.ndim == 2 and raw.shape[1] == 2 and np.issubdtype(raw.dtype, np.integer)
         edges = raw.astype(np.int64) if well_formed else np.zeros((0, 2), dtype=np.int64)
@@ -127,10 +125,24 @@ class SphereGraph:
         self.dropped = int(mismatched + (~finite).sum() + (~in_range).sum() + malformed)
         edges = local[edges[in_range]]
         edges = edges[(edges >= 0).all(axis=1) & (edges[:, 0] != edges[:, 1])]
-        i, j = edges[:, 0], edges[:, 1]
+        d = np.linalg.norm(centers[edges[:, 0]] - centers[edges[:, 1]], axis=1)
+        free = radii - vehicle_radius
+        overlap = d < free[edges[:, 0]] + free[edges[:, 1]] - TOLERANCE
+        waist_centers, waist_radii, waist_edges = _waist_chains(centers, radii, edges[overlap], edges[~overlap],
+                                                                vehicle_radius)
+
+        self.index: IntArray = np.concatenate([index, np.full(len(waist_radii), -1, dtype=np.int64)])
+        self.centers: FloatArray = np.vstack([centers, waist_centers])
+        self.radii: FloatArray = np.concatenate([radii, waist_radii])
+        self.free_radii: FloatArray = self.radii - vehicle_radius
+        self._shortcut_radii: FloatArray = np.maximum(self.free_radii - options.path_margin, 0.0)
+        self.penalty: FloatArray = 1.0 + options.clearance_weight * _clearance(self.radii, options) ** 2
+        self.tree = cKDTree(self.centers)
+        self._max_free_radius = float(self.free_radii.max()) if len(self.free_radii) else 0.0
+        self._max_slope = options.max_path_slope
+
+        i, j = np.concatenate([edges[overlap], waist_edges]).T
         d = np.linalg.norm(self.centers[i] - self.centers[j], axis=1)
-        overlap = d < self.free_radii[i] + self.free_radii[j] - TOLERANCE
-        i, j, d = i[overlap], j[overlap], d[overlap]
         s = _clearance(np.minimum(self.radii[i], self.radii[j]), options)
         w = np.maximum(d * (1.0 + options.clearance_weight * s**2), TOLERANCE)
         self._rows = np.concatenate([i, j])
@@ -252,6 +264,54 @@ class SphereGraph:
             i = int(ahead[np.flatnonzero(ok)[-1]])
             kept.append(i)
         return waypoints[kept]
+
+
+def _waist_chains(centers: FloatArray, radii: FloatArray, joined: IntArray, candidates: IntArray,
+                  vehicle_radius: float) -> tuple[FloatArray, FloatArray, IntArray]:
+    """Waist balls that join the parts of the graph the ``joined`` edges ``(E, 2)`` leave apart.
+
+    Of the ``candidates`` (sphere pairs whose free balls do not overlap), those passable through their
+    waist are taken widest waist first, each only if it joins two parts not joined yet (a spanning
+    forest over the parts: few extra nodes). Returns the balls' centres ``(K, 3)``, radii ``(K,)`` and
+    the chain edges ``(K + chains, 2)``, whose ball indices start at ``len(centers)``.
+    """
+    n = len(centers)
+    empty = (np.zeros((0, 3)), np.zeros(0), np.zeros((0, 2), dtype=np.int64))
+    if len(candidates) == 0:
+        return empty
+    i, j = candidates.T
+    d = np.linalg.norm(centers[i] - centers[j], axis=1)
+    ok = passable(d, radii[i], radii[j], vehicle_radius)
+    if not ok.any():
+        return empty
+    _, width = waist(d, radii[i], radii[j])
+    graph = csr_matrix((np.ones(len(joined)), (joined[:, 0], joined[:, 1])), shape=(n, n))
+    parts, part = connected_components(graph, directed=False)
+    parent = np.arange(parts)  # union-find over the parts
+
+    def root(k: int) -> int:
+        while parent[k] != k:
+            parent[k] = parent[parent[k]]
+            k = int(parent[k])
+        return k
+
+    balls_c, balls_r, chain_edges = [], [], []
+    count = n
+    for k in np.flatnonzero(ok)[np.argsort(-width[ok], kind="stable")].tolist():
+        a, b = root(int(part[i[k]])), root(int(part[j[k]]))
+        if a == b:
+            continue
+        parent[a] = b
+        c, r = waist_balls(centers[i[k]], float(radii[i[k]]), centers[j[k]], float(radii[j[k]]), vehicle_radius)
+        nodes = np.arange(count, count + len(r))
+        chain = np.concatenate([[i[k]], nodes, [j[k]]])
+        chain_edges.append(np.stack([chain[:-1], chain[1:]], axis=1))
+        balls_c.append(c)
+        balls_r.append(r)
+        count += len(r)
+    if not balls_r:
+        return empty
+    return np.vstack(balls_c), np.concatenate(balls_r), np.concatenate(chain_edges).astype(np.int64)
 
 
 def _clearance(radii: FloatArray, options: ExplorationOptions) -> FloatArray:

@@ -18,7 +18,8 @@ class MapSnapshot:
         version: increases with every map update; equal versions mean an equal map.
         sphere_centers: ``(S, 3)``.
         sphere_radii: ``(S,)``.
-        edges: ``(E, 2)`` int indices into the sphere arrays, one row per intersecting pair, i < j.
+        edges: ``(E, 2)`` int indices into the sphere arrays, one row per pair the vehicle can pass between
+            (:func:`sphere_passage.passable`), i < j.
         obstacle_points: ``(M, 3)``.
         obstacle_distances: ``(M,)`` d_m, the smallest distance each point was observed from (m).
         frontiers: ``(F, 3)`` frontier points.

@@ -1,8 +1,11 @@
 """The free-space spheres S and the graph G of intersecting spheres (Sections IV-D and IV-E of the paper).
 
-Sphere centres are fixed once added; radii change. The graph has an edge for every pair of
-intersecting spheres and is updated only around the spheres touched in an update. Redundant spheres
-are removed as in SphereMap (Musil et al. 2022), without disconnecting the graph.
+Sphere centres are fixed once added; radii change. The graph has an edge for every pair of spheres the
+vehicle can pass between (:func:`sphere_passage.passable` with the vehicle's radius): the paper's
+"intersecting spheres", narrowed to those pairs, which are the ones the planner can use. With a
+vehicle radius of 0 these are all intersecting pairs. The graph is updated only around the spheres
+touched in an update. Redundant spheres are removed as in SphereMap (Musil et al. 2022), without
+disconnecting the graph, so pruning never cuts a passage the planner needs.
 """
 
 from __future__ import annotations
@@ -13,12 +16,16 @@ import numpy as np
 
 from monospheres_daemon.geometry import FloatArray
 from monospheres_daemon.mapping.point_index import IntArray, PointIndex
+from monospheres_daemon.mapping.sphere_passage import passable
 
 
 class SphereGraph:
-    """Spheres in stable slots (world frame, m) and their intersection graph."""
+    """Spheres in stable slots (world frame, m) and the graph of the pairs a vehicle of ``vehicle_radius``
+    (m) can pass between, with waists ``waist_margin`` (m) wider than it (:func:`sphere_passage.passable`)."""
 
-    def __init__(self) -> None:
+    def __init__(self, vehicle_radius: float = 0.0, waist_margin: float = 0.0) -> None:
+        self.vehicle_radius = float(vehicle_radius)
+        self.waist_margin = float(waist_margin)
         self.index = PointIndex()
         self._radii = np.zeros(1024)
         self._adjacency: dict[int, set[int]] = {}
@@ -102,14 +109,14 @@ class SphereGraph:
         return out
 
     def update_edges(self, touched: IntArray) -> None:
-        """Recompute the edges of ``touched`` spheres: an edge iff ``|c_i - c_j| < r_i + r_j``."""
+        """Recompute the edges of ``touched`` spheres: an edge iff the vehicle can pass between the pair."""
         touched = np.unique(np.asarray(touched, dtype=np.int64))
         touched = touched[self.index.alive[touched]]
         if len(touched) == 0:
             return
         c, r = self.index.positions[touched], self._radii[touched]
         q, s, dist = self.index.query_ball_distances(c, r + self.max_radius())
-        ok = (s != touched[q]) & (dist < r[q] + self._radii[s])
+        ok = (s != touched[q]) & passable(dist, r[q], self._radii[s], self.vehicle_radius, self.waist_margin)
         q, s = q[ok], s[ok]
         order = np.argsort(q, kind="stable")
         q, s = q[order], s[order]

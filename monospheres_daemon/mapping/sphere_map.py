@@ -28,6 +28,7 @@ from monospheres_daemon.mapping.polyhedron import FreeSpacePolyhedron
 from monospheres_daemon.mapping.report import UpdateCounts, UpdateReport
 from monospheres_daemon.mapping.snapshot import MapSnapshot
 from monospheres_daemon.mapping.sphere_graph import SphereGraph
+from monospheres_daemon.mapping.sphere_passage import WAIST_MARGIN
 from monospheres_daemon.vio import VioFrame
 
 log = logging.getLogger(__name__)
@@ -69,7 +70,7 @@ class SphereMap:
         self._clock = clock
         self._rng = np.random.default_rng(seed)
         self._obstacles = ObstaclePoints(options.xi, options.alpha, options.dbof_enabled)
-        self._spheres = SphereGraph()
+        self._spheres = SphereGraph(options.vehicle_radius, WAIST_MARGIN)
         self._frontiers = Frontiers(options)
         self._ovde = VirtualDepth(options.ovde, options.gamma)
         self._version = 0

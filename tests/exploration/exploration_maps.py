@@ -59,3 +59,32 @@ def max_free_violation(waypoints, centers, radii, vehicle_radius: float, step: f
         outside = (np.linalg.norm(pts[:, None, :] - centers[None], axis=2) - free[None]).min(axis=1)
         worst = max(worst, float(outside.max()))
     return worst
+
+
+def min_union_clearance(waypoints, centers, radii, step: float = 0.05, samples: int = 4000) -> float:
+    """Smallest distance (m) from a densely sampled point of the polyline to the boundary of the union of
+    the balls, by brute force (negative if a point is outside the union).
+
+    The boundary is sampled with ``samples`` Fibonacci points per sphere, kept where no other ball covers
+    them; the distance to it overestimates the true one by at most a few centimetres for these radii.
+    """
+    c = np.asarray(centers, dtype=np.float64).reshape(-1, 3)
+    r = np.asarray(radii, dtype=np.float64).reshape(-1)
+    k = np.arange(samples) + 0.5
+    polar, azimuth = np.arccos(1.0 - 2.0 * k / samples), np.pi * (1.0 + 5**0.5) * k
+    unit = np.stack([np.cos(azimuth) * np.sin(polar), np.sin(azimuth) * np.sin(polar), np.cos(polar)], axis=1)
+    surface = (c[:, None, :] + r[:, None, None] * unit[None]).reshape(-1, 3)
+    owner = np.repeat(np.arange(len(c)), samples)
+    boundary = np.ones(len(surface), dtype=bool)
+    for o in range(len(c)):  # a surface point covered by another ball is not on the union's boundary
+        boundary &= (np.linalg.norm(surface - c[o], axis=1) >= r[o] - 1e-9) | (owner == o)
+    tree = cKDTree(surface[boundary])
+    w = np.asarray(waypoints, dtype=np.float64)
+    pts = [w[:1]]
+    for a, b in zip(w[:-1], w[1:], strict=True):
+        n = max(int(np.ceil(np.linalg.norm(b - a) / step)), 1)
+        pts.append(a + (b - a) * np.linspace(0, 1, n + 1)[1:, None])
+    p = np.vstack(pts)
+    inside = (np.linalg.norm(p[:, None] - c[None], axis=2) < r[None]).any(axis=1)
+    dist = tree.query(p)[0]
+    return float(np.where(inside, dist, -dist).min())

@@ -1,5 +1,5 @@
 import numpy as np
-from exploration_maps import corridor, max_free_violation, polyline_corridor, snapshot_from_spheres
+from exploration_maps import corridor, max_free_violation, min_union_clearance, polyline_corridor, snapshot_from_spheres
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.sparse import coo_matrix
@@ -8,6 +8,7 @@ from scipy.sparse.csgraph import connected_components
 from monospheres_daemon.exploration.options import ExplorationOptions
 from monospheres_daemon.exploration.sphere_graph_planner import SphereGraph, plan_path
 from monospheres_daemon.mapping.snapshot import MapSnapshot
+from monospheres_daemon.mapping.sphere_passage import WAIST_MARGIN
 
 OPTS = ExplorationOptions()
 VR = 0.8
@@ -83,13 +84,43 @@ def test_unreachable_goal_and_bad_input_give_none():
 
 
 def test_spheres_below_min_planning_radius_are_not_used():
-    # the sphere at 8 m is the only link between those at 6 and 10 m (free balls 1.7 + 0.7 > 2 m, 1.7 + 1.7 < 4 m)
+    # the sphere at 8 m is the only link between those at 6 and 10 m (free balls 1.4 + 0.7 > 2 m, 1.4 + 1.4 < 4 m,
+    # and the waist where the 6 and 10 m spheres meet, 0.92 m in radius, is narrower than 0.8 + 0.2 m)
     xs = np.array([0.0, 2, 4, 6, 8, 10, 12, 14, 16])
     c_gap = np.column_stack([xs, np.zeros_like(xs), np.zeros_like(xs)])
-    r_gap = np.where(xs == 8, 1.5, 2.5)  # 1.5 m < min_planning_radius
+    r_gap = np.where(xs == 8, 1.5, 2.2)  # 1.5 m < min_planning_radius
     snap = snapshot_from_spheres(c_gap, r_gap)
     assert plan_path(snap, [0, 0, 0], [16, 0, 0], OPTS, VR) is None
     assert plan_path(snap, [0, 0, 0], [16, 0, 0], ExplorationOptions(min_planning_radius=1.0), VR) is not None
+
+
+def test_a_waist_between_spheres_whose_free_balls_do_not_overlap_is_a_passage():
+    # free balls 1.2 + 1.2 m with centres 3.2 m apart do not overlap; the spheres meet in a circle of 1.2 m
+    c = np.array([[0.0, 0.0, 0.0], [3.2, 0.0, 0.0], [6.4, 0.0, 0.0]])
+    r = np.array([2.0, 2.0, 2.0])
+    snap = snapshot_from_spheres(c, r)
+    graph = SphereGraph(snap, OPTS, VR)
+    assert len(graph) > 3 and (graph.index[3:] == -1).all()  # waist balls after the spheres
+    path = plan_path(snap, [-0.5, 0.0, 0.0], [6.9, 0.0, 0.0], OPTS, VR)
+    assert path is not None and (path.spheres == -1).any()
+    assert min_union_clearance(path.waypoints, c, r) >= VR - 0.03
+    # a vehicle in the waist, outside both free balls, still has a start
+    assert graph.search(np.array([1.6, 0.0, 0.0])) is not None
+    assert plan_path(snap, [1.6, 0.0, 0.0], [6.9, 0.0, 0.0], OPTS, VR) is not None
+    # a narrower waist (0.8 + 0.2 m needed) is no passage
+    narrow = snapshot_from_spheres(c * 1.1, r)
+    assert plan_path(narrow, [-0.5, 0.0, 0.0], [7.5, 0.0, 0.0], OPTS, VR) is None
+
+
+def test_only_one_waist_joins_two_parts_of_the_graph():
+    # two parallel corridors whose spheres meet in wide waists all along: one chain of waist balls joins them
+    a_c, a_r = corridor(10.0, radius=2.0, spacing=1.0)
+    b_c = a_c + [0.0, 3.2, 0.0]
+    snap = snapshot_from_spheres(np.vstack([a_c, b_c]), np.concatenate([a_r, a_r]))
+    graph = SphereGraph(snap, OPTS, VR)
+    waist_balls = np.flatnonzero(graph.index == -1)
+    assert 0 < len(waist_balls) <= 4
+    assert plan_path(snap, [0.0, 0.0, 0.0], [10.0, 3.2, 0.0], OPTS, VR) is not None
 
 
 def test_malformed_snapshot_parts_are_dropped_not_raised():
@@ -128,7 +159,13 @@ def test_random_maps_paths_stay_in_free_space_and_exist_within_a_component(seed,
     usable = r >= OPTS.min_planning_radius
     free = r - VR
     d = np.linalg.norm(c[:, None] - c[None], axis=2)
-    adjacent = (d < free[:, None] + free[None] - 1e-9) & usable[:, None] & usable[None]
+    # passable: the free balls overlap, or the circle where the spheres meet lies between the centres and
+    # has a radius of at least the vehicle's plus the waist margin
+    with np.errstate(divide="ignore", invalid="ignore"):
+        x = (d**2 + r[:, None] ** 2 - r[None] ** 2) / (2 * d)
+        waist = np.sqrt(np.maximum(r[:, None] ** 2 - x**2, 0.0))
+    through_waist = (x > 0) & (x < d) & (d < r[:, None] + r[None]) & (waist >= VR + WAIST_MARGIN)
+    adjacent = ((d < free[:, None] + free[None] - 1e-9) | through_waist) & usable[:, None] & usable[None]
     _, label = connected_components(coo_matrix(adjacent), directed=False)
     i, j = rng.choice(np.flatnonzero(usable), size=2) if usable.sum() else (0, 0)
     start, goal = c[i], c[j]
@@ -139,5 +176,6 @@ def test_random_maps_paths_stay_in_free_space_and_exist_within_a_component(seed,
     assert (path is not None) == (label[i] == label[j])
     if path is not None:
         np.testing.assert_allclose(path.waypoints[[0, -1]], [start, goal])
-        assert max_free_violation(path.waypoints, c[usable], r[usable], VR) <= 1e-7
+        # the vehicle keeps its radius from the boundary of the spheres' union (sampled: 3 cm of slack)
+        assert min_union_clearance(path.waypoints, c[usable], r[usable]) >= VR - 0.03
         assert path.cost >= path.length - 1e-6  # every metre costs at least a metre

@@ -103,19 +103,20 @@ def test_home_just_outside_free_space_is_reached_by_a_final_straight_segment():
 
 
 def test_done_in_a_map_the_vehicle_cannot_traverse_first_flies_to_the_unreachable_part():
-    """A young map in a narrow tunnel: the vehicle's sphere and the next one overlap, but their free balls
-    (radius minus the vehicle's) do not, so the graph reaches nothing from the vehicle."""
+    """A young map in a narrow tunnel: the vehicle's sphere and the next one overlap, but neither do their
+    free balls (radius minus the vehicle's) nor is their waist wide enough, so the graph reaches nothing
+    from the vehicle; a sphere too small to plan with covers the line between them."""
     cycle = make_cycle(done_confirmations=2)
-    snap = snapshot_from_spheres([[0.0, 0, 0], [2.5, 0, 0]], [1.9, 1.9])
+    snap = snapshot_from_spheres([[0.0, 0, 0], [3.2, 0, 0], [1.6, 0, 0]], [1.7, 1.7, 1.55])
     assert cycle.explorer.reconnect_target(snap, np.zeros(3)) is not None
     assert cycle.step(snap, np.zeros(3), 0.0, 0.0).status == CycleStatus.HOLD
     move = cycle.step(snap, np.zeros(3), 0.0, 0.25)
     assert move.status == CycleStatus.FOLLOW and move.viewpoint is None
-    np.testing.assert_allclose(move.path.waypoints[-1], [2.5, 0, 0])
+    np.testing.assert_allclose(move.path.waypoints[-1], [3.2, 0, 0])
     on_the_way = cycle.step(snap, np.array([1.0, 0, 0]), 0.0, 0.5)  # kept until reached
     assert on_the_way.status == CycleStatus.FOLLOW
-    np.testing.assert_allclose(on_the_way.path.waypoints, [[1.0, 0, 0], [2.5, 0, 0]])
-    statuses = [cycle.step(snap, np.array([2.5, 0, 0]) if k % 2 else np.zeros(3), 0.0, 1.0 + k).status
+    np.testing.assert_allclose(on_the_way.path.waypoints, [[1.0, 0, 0], [3.2, 0, 0]])
+    statuses = [cycle.step(snap, np.array([3.2, 0, 0]) if k % 2 else np.zeros(3), 0.0, 1.0 + k).status
                 for k in range(40)]
     assert statuses[-1] == CycleStatus.DONE  # a bounded number of such moves, then exploration is done
     assert statuses.count(CycleStatus.DONE) >= 1

@@ -10,6 +10,7 @@ from mapping_frames import camera_pose, frame, ground, visible, wall
 from monospheres_daemon.geometry import RigidTransform
 from monospheres_daemon.mapping.options import MappingOptions, OvdeOptions
 from monospheres_daemon.mapping.sphere_map import SphereMap
+from monospheres_daemon.mapping.sphere_passage import passable
 from monospheres_daemon.vio import VioFrame
 
 NO_OVDE = MappingOptions(ovde=OvdeOptions(enabled=False))
@@ -35,11 +36,12 @@ def test_spheres_fill_the_space_before_a_wall_and_never_cross_it() -> None:
     assert s.sphere_centers[:, 0].max() > 5.0
     probe = np.array([[5.0, 0.0, 2.0], [3.0, 1.0, 2.0]])
     assert _inside_any_sphere(probe, s.sphere_centers, s.sphere_radii).all()
-    # graph: exactly the intersecting pairs
+    # graph: exactly the pairs the vehicle can pass between, a subset of the intersecting ones
     c, r = s.sphere_centers, s.sphere_radii
     d = np.linalg.norm(c[:, None] - c[None, :], axis=2)
     i, j = np.nonzero(np.triu(d < r[:, None] + r[None, :], k=1))
-    assert {tuple(e) for e in s.edges.tolist()} == set(zip(i.tolist(), j.tolist(), strict=True))
+    ok = passable(d[i, j], r[i], r[j], NO_OVDE.vehicle_radius)
+    assert {tuple(e) for e in s.edges.tolist()} == set(zip(i[ok].tolist(), j[ok].tolist(), strict=True))
     assert s.version == 10
 
 
