@@ -10,7 +10,12 @@ over the central ``image_fraction`` of the image, unprojected through the frame'
   ``sigma_theta = bearing_noise / fx`` (rad): two rays with bearing noise sigma_theta meeting at angle
   beta locate a point at range d with depth std ``sigma_d ~= sqrt(2) * d * sigma_theta / beta``, and
   the map accepts SLAM points only with ``sigma_d < gamma``;
-* no tracked point (of any quality) lies within ``obstacle_cone_angle`` of its viewing ray;
+* no tracked point (of any quality), and no obstacle point of the map nearer than ``distance``, lies
+  within ``obstacle_cone_angle`` of its viewing ray. The paper asks that the SLAM front end "has not
+  detected any obstacle point approximately in the direction" of the virtual point; the map's points
+  are such detections too, from earlier frames. A frame tracks only some of a sparse surface's
+  features at a time (in rooftops, a roof with 0.3 features/m² seen from above), and virtual rays
+  passed between them and opened free space through the roof;
 * its pixel lies outside the Delaunay triangulation of the real points (those give better depth);
 * its ray does not point below ``min_elevation`` (world frame; off by default, as in the paper). The
   paper's assumption "no point detected in that direction, so it is free" fails on textureless
@@ -67,18 +72,22 @@ class VirtualDepth:
         camera: CameraModel,
         tracked_cam: FloatArray,
         real_mesh: DepthMesh | None,
+        mapped_cam: FloatArray | None = None,
     ) -> FloatArray:
         """Virtual points (camera frame, ``(V', 3)``) that pass the test for the current pose.
 
-        ``tracked_cam`` are all tracked points of the frame in the camera frame, whatever their quality.
+        ``tracked_cam`` are all tracked points of the frame in the camera frame, whatever their quality;
+        ``mapped_cam`` the map's obstacle points within ``distance`` of the camera, in the camera frame.
         """
         o = self.options
         if not o.enabled or len(self.poses) < o.min_poses_visible:
             return np.zeros((0, 3))
         x_cam = self.grid_points(camera)
         keep = camera.in_fov(x_cam)
-        if len(tracked_cam):
-            t = tracked_cam / np.linalg.norm(tracked_cam, axis=1, keepdims=True)
+        known = tracked_cam if mapped_cam is None else np.vstack([tracked_cam, mapped_cam])
+        known = known[np.linalg.norm(known, axis=1) > 1e-9]
+        if len(known):
+            t = known / np.linalg.norm(known, axis=1, keepdims=True)
             rays = x_cam / np.linalg.norm(x_cam, axis=1, keepdims=True)
             keep &= (rays @ t.T).max(axis=1) < np.cos(o.obstacle_cone_angle)
         if real_mesh is not None and keep.any():

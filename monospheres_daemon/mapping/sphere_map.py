@@ -111,7 +111,7 @@ class SphereMap:
         c.mesh_points = 0 if real_mesh is None else len(real_mesh.points_cam)
         timer.lap("mesh")
 
-        virtual_cam = self._ovde.virtual_points(T, frame.camera, tracked_cam, real_mesh)
+        virtual_cam = self._ovde.virtual_points(T, frame.camera, tracked_cam, real_mesh, self._mapped_near(T))
         full_mesh: DepthMesh | None = real_mesh
         if len(virtual_cam):
             base = real_mesh.points_cam if real_mesh is not None else np.zeros((0, 3))
@@ -180,6 +180,13 @@ class SphereMap:
         near = np.linalg.norm(tracked, axis=1) <= o.max_new_point_distance
         c.dropped_too_far = int((stable & ~near).sum())
         return tracked[stable & near], tracked
+
+    def _mapped_near(self, T_world_cam: RigidTransform) -> FloatArray:
+        """The map's obstacle points within OVDE's virtual distance of the camera, in the camera frame."""
+        if not self.options.ovde.enabled or len(self._obstacles) == 0:
+            return np.zeros((0, 3))
+        _, slots = self._obstacles.index.query_ball(T_world_cam.translation[None, :], self.options.ovde.distance)
+        return T_world_cam.inverse().apply(self._obstacles.index.positions[slots])
 
     def _update_spheres(self, poly: FreeSpacePolyhedron | None, constraints: FloatArray, c: UpdateCounts) -> np.ndarray:
         """Eq. (3) for nearby spheres, deletion below r_min, and new spheres sampled in ``poly``.

@@ -121,6 +121,24 @@ def test_ovde_adds_free_space_above_an_open_field_when_translating() -> None:
     assert not (heights_off > 2.5).any()
 
 
+def test_a_mapped_wall_no_longer_tracked_still_vetoes_virtual_depth_towards_it() -> None:
+    g = ground(-5, 40, 30, spacing=1.5)  # with the wall, fewer than max_points_per_frame
+    w = wall(10.0, y_half=20.0, z_lo=0.0, z_hi=12.0, spacing=1.0)
+    poses = [camera_pose((0.0, 0.4 * k, 2.0)) for k in range(20)]
+
+    def later_virtual_points(saw_the_wall: bool) -> int:
+        m = SphereMap(MappingOptions())
+        used = 0
+        for k, pose in enumerate(poses):
+            points = np.vstack([g, w]) if saw_the_wall and k < 4 else g  # the wall is tracked only at first
+            r = m.update(frame(points, pose, stamp=0.1 * k))
+            used += r.counts.virtual_points_used if k >= 4 else 0
+        return used
+
+    assert later_virtual_points(saw_the_wall=False) > 0
+    assert later_virtual_points(saw_the_wall=True) < later_virtual_points(saw_the_wall=False)
+
+
 def test_ovde_adds_nothing_under_pure_rotation() -> None:
     poses = [camera_pose((0.0, 0.0, 2.0), yaw=0.3 * k) for k in range(25)]
     heights, used = _field_run(MappingOptions(), poses)

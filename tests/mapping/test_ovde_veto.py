@@ -1,0 +1,34 @@
+"""OVDE's veto: no virtual point where an obstacle point is known in that direction, tracked now or mapped."""
+
+import numpy as np
+
+from monospheres_daemon.mapping.options import OvdeOptions
+from monospheres_daemon.mapping.ovde import VirtualDepth
+from tests.mapping.mapping_frames import camera_pose
+from tests.mapping.test_ovde_elevation import FISHEYE
+
+
+def _ovde_after_a_sideways_pass() -> VirtualDepth:
+    ovde = VirtualDepth(OvdeOptions(), gamma=2.0)
+    for y in np.linspace(0.0, 4.0, 12):  # parallax for the far virtual points
+        ovde.observe(camera_pose([0.0, y, 5.0]))
+    return ovde
+
+
+def _directions(points: np.ndarray) -> set[tuple[float, ...]]:
+    return {tuple(np.round(p / np.linalg.norm(p), 6)) for p in points}
+
+
+def test_a_mapped_obstacle_point_vetoes_the_virtual_point_in_its_direction_like_a_tracked_one():
+    ovde = _ovde_after_a_sideways_pass()
+    pose = camera_pose([0.0, 4.0, 5.0])
+    free = ovde.virtual_points(pose, FISHEYE, np.zeros((0, 3)), None)
+    assert len(free) > 4
+    blocker = free[0] * (5.0 / np.linalg.norm(free[0]))  # a surface 5 m away along the first ray
+    by_map = ovde.virtual_points(pose, FISHEYE, np.zeros((0, 3)), None, mapped_cam=blocker[None])
+    by_track = ovde.virtual_points(pose, FISHEYE, blocker[None], None)
+    assert _directions(by_map) == _directions(free) - _directions(free[:1])
+    assert _directions(by_track) == _directions(by_map)
+    # a mapped point off every ray by more than the cone angle vetoes nothing
+    aside = np.array([0.0, -4.9, 1.0])  # far above the image's central grid
+    assert len(ovde.virtual_points(pose, FISHEYE, np.zeros((0, 3)), None, mapped_cam=aside[None])) == len(free)
