@@ -33,6 +33,7 @@ mapping:
     min_parallax: 0.07  # minimal parallax between two poses [rad]
     min_elevation: -1.5708  # no virtual points on rays below this elevation (-pi/2: off, as in the paper) [rad]
     obstacle_cone_angle: 0.15  # a tracked point within this angle of the ray vetoes the virtual point [rad]
+    depth_cap_distance: 1.5  # a virtual point is no farther along its ray than the nearest known point this close to the ray [m]
     bearing_noise: 1.0  # feature bearing noise for the parallax needed to reach depth std gamma [px]
 
 exploration:

@@ -26,6 +26,10 @@ class OvdeOptions:
     obstacle_cone_angle: float = option(
         0.15, lo=0.0, hi=1.0, unit="rad", doc="a tracked point within this angle of the ray vetoes the virtual point"
     )
+    depth_cap_distance: float = option(
+        1.5, lo=0.0, hi=20.0, unit="m",
+        doc="a virtual point is no farther along its ray than the nearest known point this close to the ray",
+    )
     bearing_noise: float = option(
         1.0, lo=0.0, hi=20.0, unit="px", doc="feature bearing noise for the parallax needed to reach depth std gamma"
     )

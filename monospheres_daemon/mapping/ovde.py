@@ -17,6 +17,10 @@ over the central ``image_fraction`` of the image, unprojected through the frame'
   features at a time (in rooftops, a roof with 0.3 features/m² seen from above), and virtual rays
   passed between them and opened free space through the roof;
 * its pixel lies outside the Delaunay triangulation of the real points (those give better depth);
+* it lies no farther along its ray than the nearest of those known points within
+  ``depth_cap_distance`` (m) of the ray: the virtual depth stops at a surface seen beside the ray
+  instead of passing through it. In rooftops, virtual rays passed between the tracked features of a
+  wall (1 feature/m², 6.5 m away) and made free-space spheres inside the building, up to its roof;
 * its ray does not point below ``min_elevation`` (world frame; off by default, as in the paper). The
   paper's assumption "no point detected in that direction, so it is free" fails on textureless
   surfaces, and below the camera those are the ones a vehicle descends onto: in a world with
@@ -87,9 +91,14 @@ class VirtualDepth:
         known = tracked_cam if mapped_cam is None else np.vstack([tracked_cam, mapped_cam])
         known = known[np.linalg.norm(known, axis=1) > 1e-9]
         if len(known):
-            t = known / np.linalg.norm(known, axis=1, keepdims=True)
             rays = x_cam / np.linalg.norm(x_cam, axis=1, keepdims=True)
-            keep &= (rays @ t.T).max(axis=1) < np.cos(o.obstacle_cone_angle)
+            keep &= (rays @ (known / np.linalg.norm(known, axis=1, keepdims=True)).T).max(axis=1) < np.cos(
+                o.obstacle_cone_angle)
+            # no farther than the nearest known point beside the ray, measured along it
+            along = rays @ known.T  # (V, N)
+            beside = np.linalg.norm(known[None, :, :] - along[:, :, None] * rays[:, None, :], axis=2)
+            near = (along > 0.0) & (beside <= o.depth_cap_distance)
+            x_cam = rays * np.minimum(o.distance, np.where(near, along, np.inf).min(axis=1))[:, None]
         if real_mesh is not None and keep.any():
             uv, _ = camera.project(x_cam)
             keep &= real_mesh.triangulation.find_simplex(uv) < 0

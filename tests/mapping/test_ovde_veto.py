@@ -32,3 +32,22 @@ def test_a_mapped_obstacle_point_vetoes_the_virtual_point_in_its_direction_like_
     # a mapped point off every ray by more than the cone angle vetoes nothing
     aside = np.array([0.0, -4.9, 1.0])  # far above the image's central grid
     assert len(ovde.virtual_points(pose, FISHEYE, np.zeros((0, 3)), None, mapped_cam=aside[None])) == len(free)
+
+
+def test_a_known_point_beside_a_ray_stops_its_virtual_depth_at_that_point():
+    ovde = _ovde_after_a_sideways_pass()
+    pose = camera_pose([0.0, 4.0, 5.0])
+    free = ovde.virtual_points(pose, FISHEYE, np.zeros((0, 3)), None)
+    assert np.allclose(np.linalg.norm(free, axis=1), OvdeOptions().distance)
+    ray = free[0] / np.linalg.norm(free[0])
+    side = np.cross(ray, [0.0, 1.0, 0.0])
+    side /= np.linalg.norm(side)
+    angle = 0.2  # outside the veto cone (0.15 rad), 1.19 m from the ray: within the depth cap's 1.5 m
+    beside = 6.0 * (np.cos(angle) * ray + np.sin(angle) * side)
+    capped = ovde.virtual_points(pose, FISHEYE, np.zeros((0, 3)), None, mapped_cam=beside[None])
+    on_ray = capped[np.isclose(capped @ ray / np.linalg.norm(capped, axis=1), 1.0)]
+    assert len(on_ray) == 1
+    assert abs(np.linalg.norm(on_ray[0]) - 6.0 * np.cos(angle)) < 1e-9  # its depth along the ray
+    assert len(capped) == len(free)  # nothing vetoed; the other rays keep their full depth
+    others = capped[~np.isclose(capped @ ray / np.linalg.norm(capped, axis=1), 1.0)]
+    assert np.allclose(np.linalg.norm(others, axis=1), OvdeOptions().distance)
