@@ -121,8 +121,11 @@ class Explorer:
         if self.options.blocking_enabled:
             self._blocking.add(viewpoint)
 
-    def plan(self, snapshot: MapSnapshot, position: FloatArray, yaw: float, now: float) -> ExplorationPlan:
+    def plan(self, snapshot: MapSnapshot, position: FloatArray, yaw: float, now: float,
+             unblocked: bool = False) -> ExplorationPlan:
         """One iteration from the vehicle at ``position`` ``(3,)`` with ``yaw`` (rad) at time ``now`` (s).
+
+        ``unblocked`` samples viewpoints near visited ones too (VPB off for this iteration).
 
         ``yaw`` does not change the choice of goal (the heading policy lies with the controller), only where
         a steep first segment of the path folds to first (:func:`path_slope.limit_slope`); ``now`` changes
@@ -147,7 +150,7 @@ class Explorer:
         near = np.linalg.norm(cache.frontiers - p, axis=1) <= anchor_range
         stages = [(np.flatnonzero(near), (p, self.options.local_radius), True),
                   (np.arange(len(cache.frontiers)), None, False)]
-        blocking = self._blocking if self.options.blocking_enabled else None
+        blocking = self._blocking if self.options.blocking_enabled and not unblocked else None
         # viewpoints at least min_viewpoint_distance away first (reaching them gives parallax); in tight
         # spaces where none is valid, also the nearer ones; exploration is done only when not even a
         # viewpoint seeing half the required frontiers is left (a young map in a narrow tunnel has few)

@@ -12,7 +12,8 @@ has fallen apart (in a narrow tunnel the first spheres can leave the vehicle's o
 later, spheres shrink as points arrive and a junction can split the graph): the cycle then flies
 straight to the nearest unreachable sphere where that move stays inside the spheres, or else to a
 viewpoint that looks across the narrowest gap to an unreachable part (:meth:`Explorer.bridge_viewpoint`),
-up to ``RECONNECT_MOVES`` times in all, before it accepts DONE.
+or to the best viewpoint that viewpoint blocking left out, up to ``RECONNECT_MOVES`` times in all,
+before it accepts DONE.
 
 Pure: time is passed in; the same cycle runs in the exploration worker and in the lockstep loop.
 """
@@ -114,7 +115,8 @@ class PlanningCycle:
                     self._done_count = 0
                     return CycleDecision(CycleStatus.FOLLOW, now, move, reached=reached, plan=plan,
                                          reason="part of the map is unreachable: a straight move to it")
-                decision = self._bridge(snapshot, p, yaw, now, reached, plan)
+                decision = self._bridge(snapshot, p, yaw, now, reached, plan) or self._look_again(
+                    snapshot, p, yaw, now, reached)
                 if decision is not None:
                     return decision
                 return CycleDecision(CycleStatus.DONE, now, reached=reached, plan=plan, reason=plan.reason)
@@ -150,6 +152,26 @@ class PlanningCycle:
         self._set_goal(bridge.viewpoint, path, now, blocks=False)
         return CycleDecision(CycleStatus.FOLLOW, now, path, bridge.viewpoint, True, reached, plan,
                              reason=f"the map looks done but has a {bridge.gap:.1f} m gap: a viewpoint across it")
+
+    def _look_again(self, snapshot: MapSnapshot, p: FloatArray, yaw: float, now: float,
+                    reached: Viewpoint | None) -> CycleDecision | None:
+        """A goal among the viewpoints that blocking (VPB) left out, if one sees enough frontiers.
+
+        In a tunnel, the viewpoints that look round a bend can all lie within the blocking distance of
+        one visited short of it. It counts against ``RECONNECT_MOVES``, so a textureless wall, which
+        VPB is for, is looked at only a few more times.
+        """
+        if self._reconnect_moves >= RECONNECT_MOVES or not self.explorer.blocked_viewpoints:
+            return None
+        plan = self.explorer.plan(snapshot, p, yaw, now, unblocked=True)
+        if plan.status != PlanStatus.GOAL or plan.viewpoint is None or plan.path is None:
+            return None
+        self._reconnect_moves += 1
+        self._done_count = 0
+        self._set_goal(plan.viewpoint, plan.path, now, blocks=True)
+        return CycleDecision(CycleStatus.FOLLOW, now, plan.path, plan.viewpoint, True, reached, plan,
+                             reason=f"the map looks done, but a viewpoint near a visited one sees "
+                                    f"{plan.frontiers_seen} frontiers: one more look")
 
     def _check_reached(self, p: FloatArray, now: float) -> Viewpoint | None:
         goal = self.goal

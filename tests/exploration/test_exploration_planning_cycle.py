@@ -1,9 +1,10 @@
 import numpy as np
 import pytest
 
-from monospheres_daemon.exploration.explorer import Explorer
+from monospheres_daemon.exploration.explorer import Explorer, PlanStatus
 from monospheres_daemon.exploration.options import ExplorationOptions, PlanningCycleOptions
-from monospheres_daemon.exploration.planning_cycle import CycleStatus, PlanningCycle
+from monospheres_daemon.exploration.planning_cycle import RECONNECT_MOVES, CycleStatus, PlanningCycle
+from monospheres_daemon.exploration.viewpoint_blocking import Viewpoint
 from monospheres_daemon.geometry import Box
 from monospheres_daemon.mapping.snapshot import MapSnapshot
 from tests.exploration.exploration_maps import corridor, frontier_cluster, snapshot_from_spheres
@@ -161,3 +162,23 @@ def test_done_with_a_gap_in_the_graph_flies_to_a_bridge_viewpoint_once_without_b
     assert at_bridge.reached is not None
     assert cycle.explorer.blocked_viewpoints == ()  # views across the gap stay available once it is mapped
     assert at_bridge.status == CycleStatus.DONE  # that gap was looked at; no other gap is narrow enough
+
+
+def test_done_while_blocking_hides_the_viewpoints_on_some_frontiers_looks_again_a_bounded_number_of_times():
+    """A tunnel's end seen from a viewpoint short of it: every viewpoint that sees the frontiers beyond
+    lies within the blocking distance of the visited one."""
+    cycle = make_cycle(done_confirmations=1)
+    snap = corridor_map(frontier_x=27.0)  # free to x = 32.2, frontiers at x = 29 to 33, seen from x >= 19
+    visited = Viewpoint(np.array([26.0, 0.0, 0.0]), 0.0)  # blocks x = 19 to 33, looked at in every direction
+    for heading in np.linspace(-np.pi, np.pi, 16, endpoint=False):
+        cycle.explorer.mark_reached(Viewpoint(visited.position, float(heading)))
+    assert cycle.explorer.plan(snap, np.zeros(3), 0.0, 0.0).status == PlanStatus.DONE
+    again = cycle.step(snap, np.zeros(3), 0.0, 0.0)
+    assert again.status == CycleStatus.FOLLOW and again.new_goal and "one more look" in again.reason
+    assert np.linalg.norm(again.viewpoint.position - visited.position) < cycle.explorer.options.blocking_distance
+    statuses = []
+    for k in range(30):  # reach each such goal: it blocks as usual, and the looks run out
+        decision = cycle.step(snap, np.zeros(3) if cycle.goal is None else cycle.goal.position, 0.0, 1.0 + k)
+        statuses.append(decision.status)
+    assert statuses[-1] == CycleStatus.DONE
+    assert cycle._reconnect_moves == RECONNECT_MOVES
