@@ -79,7 +79,7 @@ class GraphSearch:
 
     Attributes:
         start: ``(3,)`` start position (m).
-        costs: ``(N,)`` cost from the start to each usable sphere's centre; ``inf`` if unreachable.
+        costs: ``(N,)`` cost from the start to each graph node's centre; ``inf`` if unreachable.
         predecessors: ``(N + 1,)`` predecessor of each node (node ``N`` is the start), negative for none.
         yaw: the vehicle's heading at the start (rad, ENU), where folds of a steep first segment go first;
             ``None`` for none.
@@ -99,9 +99,9 @@ class GraphSearch:
 class SphereGraph:
     """The usable spheres of one snapshot and their clearance-weighted graph.
 
-    Sphere indices of this class are *graph indices* into the usable spheres; ``index`` maps them
-    back to snapshot indices. Malformed or non-finite spheres and malformed or out-of-range edges in
-    the snapshot are dropped and counted in ``dropped``.
+    Sphere indices of this class are *graph indices* into the usable spheres, followed by the waist
+    balls; ``index`` maps them back to snapshot indices (-1 for a waist ball). Malformed or non-finite
+    spheres and malformed or out-of-range edges in the snapshot are dropped and counted in ``dropped``.
     """
 
     def __init__(self, snapshot: MapSnapshot, options: ExplorationOptions, vehicle_radius: float) -> None:
