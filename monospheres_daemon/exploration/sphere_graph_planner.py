@@ -287,6 +287,9 @@ def _waist_chains(centers: FloatArray, radii: FloatArray, joined: IntArray, cand
     _, width = waist(d, radii[i], radii[j])
     graph = csr_matrix((np.ones(len(joined)), (joined[:, 0], joined[:, 1])), shape=(n, n))
     parts, part = connected_components(graph, directed=False)
+    ok &= part[i] != part[j]  # most pairs lie in one part already
+    if not ok.any():
+        return empty
     parent = np.arange(parts)  # union-find over the parts
 
     def root(k: int) -> int:
