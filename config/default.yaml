@@ -136,6 +136,8 @@ sim:
     max_depth_sigmas: 3.0  # the stable noise samples are clipped to this
     occlusion_tolerance: 0.05  # a ray hit this much short of a landmark occludes it [m]
     landmark_density_scale: 1.0  # multiplies every face's texture density [features/m^2]
+    slam_points: 0  # with msckf_period: the longest-tracked landmarks with a depth reported every frame
+    msckf_period: 0.0  # other landmarks with a depth are reported once per period (0: every frame) [s]
     odometry_rate: 100.0  # odometry messages per second [Hz]
     tracking_loss_rate: 0.0  # expected tracking losses per second (0: never) [1/s]
     tracking_loss_duration: 0.5  # length of one tracking loss [s]

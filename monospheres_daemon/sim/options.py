@@ -42,6 +42,10 @@ class SensorOptions:
                                         doc="a ray hit this much short of a landmark occludes it")
     landmark_density_scale: float = option(1.0, lo=0.0, hi=100.0,
                                            doc="multiplies every face's texture density [features/m^2]")
+    slam_points: int = option(0, lo=0, hi=100_000,
+                              doc="with msckf_period: the longest-tracked landmarks with a depth reported every frame")
+    msckf_period: float = option(0.0, lo=0.0, hi=60.0, unit="s",
+                                 doc="other landmarks with a depth are reported once per period (0: every frame)")
     odometry_rate: float = option(100.0, lo=1.0, hi=1000.0, unit="Hz", doc="odometry messages per second")
     tracking_loss_rate: float = option(0.0, lo=0.0, hi=10.0, unit="1/s",
                                        doc="expected tracking losses per second (0: never)")

@@ -12,6 +12,12 @@ largest baseline across the ray so far, so the depth std ``d^2 sigma_rho`` grows
 and shrinks as parallax accumulates; each track keeps its own noise sample, so an estimate refines
 rather than jitters. Textureless surfaces and the sky produce nothing, and pure rotation gives no depth.
 
+By default a frame reports every tracked landmark that has a depth. With ``msckf_period`` > 0 it reports
+them as OpenVINS publishes its clouds instead: the ``slam_points`` longest-tracked ones (``points_slam``)
+in every frame, each other one (``points_msckf``, a feature used in an update) once per period, at a
+random phase per track. A small obstacle's points then come and go between frames while the surface
+behind it stays, which is what distance-based obstacle filtering is for.
+
 World frame ENU (m), camera frame OpenCV optical, stamps in seconds passed in by the caller.
 """
 
@@ -68,8 +74,9 @@ class SparseVioSensor:
         self.camera = camera
         self.options = options
         self.T_body_cam = camera_mount(options.camera_pitch)
-        landmark_seed, track_seed, drift_seed = np.random.SeedSequence(seed).spawn(3)
+        landmark_seed, track_seed, drift_seed, report_seed = np.random.SeedSequence(seed).spawn(4)
         self._rng = np.random.default_rng(track_seed)
+        self._report_rng = np.random.default_rng(report_seed)
         self._drift_rng = np.random.default_rng(drift_seed)
         self.landmarks = sample_landmarks(world, options.landmark_density_scale, np.random.default_rng(landmark_seed))
         n = len(self.landmarks)
@@ -85,6 +92,7 @@ class SparseVioSensor:
         self._has_depth = np.zeros(n, dtype=bool)
         self._depth_z = np.zeros(n)
         self._lateral_z = np.zeros((n, 3))
+        self._next_report = np.zeros(n)  # stamp (s) from which an MSCKF-style landmark is reported again
         self._next_id = 0
         self._last_frame_stamp: float | None = None
         self._loss_until = -np.inf
@@ -109,7 +117,7 @@ class SparseVioSensor:
             return self._frame(stamp, est_pose, np.zeros(0, dtype=np.int64), np.zeros((0, 3)), np.zeros(0))
         visible = self._visible(T_world_cam)
         self._update_tracks(visible, T_world_cam.translation, stamp)
-        ready = visible[self._has_depth[visible]]
+        ready = self._reported(visible[self._has_depth[visible]], stamp)
         positions, sigma = self._estimates(ready, T_world_cam.translation)
         return self._frame(stamp, est_pose, self._track_id[ready], drift.apply(positions), sigma)
 
@@ -226,7 +234,22 @@ class SparseVioSensor:
         parallax = np.arccos(np.clip(cos, -1.0, 1.0))
         baseline = np.linalg.norm(np.cross(self._first_cam[visible] - cam, ray_now / n_now[:, None]), axis=1)
         self._baseline[visible] = np.maximum(self._baseline[visible], baseline)
+        had_depth = self._has_depth[visible]
         self._has_depth[visible] |= (parallax >= o.min_parallax) & (self._baseline[visible] > 0.0)
+        if o.msckf_period > 0.0:
+            fresh = visible[self._has_depth[visible] & ~had_depth]
+            self._next_report[fresh] = stamp + self._report_rng.uniform(0.0, o.msckf_period, len(fresh))
+
+    def _reported(self, ready: np.ndarray, stamp: float) -> np.ndarray:
+        """The landmarks among ``ready`` (tracked, with a depth) that this frame at ``stamp`` (s) reports."""
+        o = self.options
+        if o.msckf_period <= 0.0 or len(ready) == 0:
+            return ready
+        slam = np.zeros(len(ready), dtype=bool)
+        slam[np.lexsort((self._priority[ready], self._track_start[ready]))[: o.slam_points]] = True
+        due = ~slam & (self._next_report[ready] <= stamp)
+        self._next_report[ready[due]] = stamp + o.msckf_period
+        return ready[slam | due]
 
     def _estimates(self, idx: np.ndarray, cam: FloatArray) -> tuple[FloatArray, FloatArray]:
         """Noisy positions ``(K, 3)`` and depth standard deviations ``(K,)`` of landmarks ``idx``."""

@@ -206,3 +206,25 @@ def test_a_near_surface_gets_tracks_while_a_dense_far_wall_fills_the_view():
     with_grid, without = near_tracks(5), near_tracks(1)
     assert with_grid >= 15
     assert with_grid >= 4 * max(without, 1)
+
+
+def test_openvins_style_reports_slam_points_every_frame_and_the_rest_once_per_period():
+    every = _strafe(SparseVioSensor(_walls(), CAMERA, SensorOptions(), seed=3), seconds=6.0)
+    opts = SensorOptions(slam_points=10, msckf_period=0.5)
+    frames = _strafe(SparseVioSensor(_walls(), CAMERA, opts, seed=3), seconds=6.0)
+    late = range(40, len(frames))
+    for k in late:  # a subset of what the every-frame sensor reports, at the same estimates
+        ids, pos = every[k].ids, every[k].positions
+        sub = np.isin(ids, frames[k].ids)
+        assert sub.sum() == len(frames[k])
+        np.testing.assert_array_equal(pos[sub], frames[k].positions)
+    assert np.mean([len(frames[k]) for k in late]) < 0.5 * np.mean([len(every[k]) for k in late])
+    seen: dict[int, list[int]] = {}
+    for k in late:
+        for i in frames[k].ids.tolist():
+            seen.setdefault(i, []).append(k)
+    steady = {i: ks for i, ks in seen.items() if all(i in every[k].ids for k in range(ks[0], ks[-1] + 1))}
+    every_frame = [i for i, ks in steady.items() if len(ks) == ks[-1] - ks[0] + 1 and len(ks) > 20]
+    assert 1 <= len(every_frame) <= 10 + 2  # the SLAM points (a few more as tracks hand over)
+    gaps = [b - a for ks in steady.values() if len(ks) < ks[-1] - ks[0] + 1 for a, b in zip(ks, ks[1:])]
+    assert gaps and min(gaps) == 10  # 0.5 s at 20 frames per second
