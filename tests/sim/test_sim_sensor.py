@@ -226,5 +226,5 @@ def test_openvins_style_reports_slam_points_every_frame_and_the_rest_once_per_pe
     steady = {i: ks for i, ks in seen.items() if all(i in every[k].ids for k in range(ks[0], ks[-1] + 1))}
     every_frame = [i for i, ks in steady.items() if len(ks) == ks[-1] - ks[0] + 1 and len(ks) > 20]
     assert 1 <= len(every_frame) <= 10 + 2  # the SLAM points (a few more as tracks hand over)
-    gaps = [b - a for ks in steady.values() if len(ks) < ks[-1] - ks[0] + 1 for a, b in zip(ks, ks[1:])]
-    assert gaps and min(gaps) == 10  # 0.5 s at 20 frames per second
+    gaps = np.concatenate([np.diff(ks) for i, ks in steady.items() if i not in every_frame])
+    assert len(gaps) and gaps.min() == 10  # 0.5 s at 20 frames per second
