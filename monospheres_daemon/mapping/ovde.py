@@ -45,6 +45,23 @@ def _rotation_angle(a: FloatArray, b: FloatArray) -> float:
     return float(np.arccos(np.clip((np.trace(a.T @ b) - 1.0) / 2.0, -1.0, 1.0)))
 
 
+def _nearest_beside(rays: FloatArray, known: FloatArray, cap: float) -> FloatArray:
+    """Per unit ray ``(V,)``: the smallest distance along it (m) of a point of ``known`` ``(N, 3)`` ahead of
+    the camera and within ``cap`` (m) of the ray; inf where there is none.
+
+    The distance from the ray is computed only for the pairs that ``|k|^2 - along^2`` (slightly widened
+    for rounding) puts near it, with the same arithmetic as for all pairs.
+    """
+    along = rays @ known.T  # (V, N)
+    square = np.einsum("ij,ij->i", known, known)[None, :] - along * along
+    vi, ni = np.nonzero((along > 0.0) & (square <= (cap + 1e-6) ** 2 + 1e-6))
+    beside = np.linalg.norm(known[ni] - along[vi, ni, None] * rays[vi], axis=1)
+    vi, ni = vi[beside <= cap], ni[beside <= cap]
+    nearest = np.full(len(rays), np.inf)
+    np.minimum.at(nearest, vi, along[vi, ni])
+    return nearest
+
+
 class VirtualDepth:
     """The OVDE pose buffer and virtual-point test."""
 
@@ -94,11 +111,7 @@ class VirtualDepth:
             rays = x_cam / np.linalg.norm(x_cam, axis=1, keepdims=True)
             keep &= (rays @ (known / np.linalg.norm(known, axis=1, keepdims=True)).T).max(axis=1) < np.cos(
                 o.obstacle_cone_angle)
-            # no farther than the nearest known point beside the ray, measured along it
-            along = rays @ known.T  # (V, N)
-            beside = np.linalg.norm(known[None, :, :] - along[:, :, None] * rays[:, None, :], axis=2)
-            near = (along > 0.0) & (beside <= o.depth_cap_distance)
-            x_cam = rays * np.minimum(o.distance, np.where(near, along, np.inf).min(axis=1))[:, None]
+            x_cam = rays * np.minimum(o.distance, _nearest_beside(rays, known, o.depth_cap_distance))[:, None]
         if real_mesh is not None and keep.any():
             uv, _ = camera.project(x_cam)
             keep &= real_mesh.triangulation.find_simplex(uv) < 0

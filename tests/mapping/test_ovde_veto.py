@@ -3,7 +3,7 @@
 import numpy as np
 
 from monospheres_daemon.mapping.options import OvdeOptions
-from monospheres_daemon.mapping.ovde import VirtualDepth
+from monospheres_daemon.mapping.ovde import VirtualDepth, _nearest_beside
 from tests.mapping.mapping_frames import camera_pose
 from tests.mapping.test_ovde_elevation import FISHEYE
 
@@ -51,3 +51,21 @@ def test_a_known_point_beside_a_ray_stops_its_virtual_depth_at_that_point():
     assert len(capped) == len(free)  # nothing vetoed; the other rays keep their full depth
     others = capped[~np.isclose(capped @ ray / np.linalg.norm(capped, axis=1), 1.0)]
     assert np.allclose(np.linalg.norm(others, axis=1), OvdeOptions().distance)
+
+
+def test_the_depth_cap_equals_the_brute_force_rule_on_random_points_and_on_the_cap_boundary():
+    rng = np.random.default_rng(4)
+    cap = OvdeOptions().depth_cap_distance
+    for _ in range(30):
+        rays = rng.normal(size=(60, 3))
+        rays[:, 2] = np.abs(rays[:, 2]) + 0.3
+        rays /= np.linalg.norm(rays, axis=1, keepdims=True)
+        known = rng.normal(size=(int(rng.integers(0, 400)), 3)) * rng.uniform(1.0, 12.0)
+        if len(known) > 5:  # points exactly cap metres beside a ray
+            k = rng.integers(0, len(rays), 5)
+            side = np.cross(rays[k], [0.0, 0.0, 1.0])
+            known[:5] = 5.0 * rays[k] + cap * side / np.linalg.norm(side, axis=1, keepdims=True)
+        along = rays @ known.T
+        beside = np.linalg.norm(known[None, :, :] - along[:, :, None] * rays[:, None, :], axis=2)
+        expected = np.where((along > 0.0) & (beside <= cap), along, np.inf).min(axis=1, initial=np.inf)
+        np.testing.assert_array_equal(_nearest_beside(rays, known, cap), expected)
