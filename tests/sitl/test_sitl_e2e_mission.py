@@ -1,5 +1,6 @@
 """End to end: take off, explore small_room, survive garbage input and a killed mapping worker (one shared
-flight), and, in a flight of its own, return home on an injected low battery and land near the take-off point.
+flight), and, in a flight of its own, lose the mapping worker, then return home on an injected low battery
+and land near the take-off point.
 
 SITL vehicle + simulated VIO adapter + daemon (real MAVSDK, real zenoh) as processes on 127.0.0.1.
 The shared-flight tests run in file order on one module-scoped flight.
@@ -102,14 +103,15 @@ def _mapping_worker(daemon_pid: int) -> psutil.Process:
     return min(workers, key=lambda p: (p.create_time(), p.pid))
 
 
-def test_killed_mapping_worker_holds_restarts_and_exploration_resumes(flight):
-    flight.wait_exploring()
+def _kill_the_mapping_worker_and_wait_for_exploring(flight) -> None:
     restarts_before = flight.counter("worker_restarts")
+    restarted_before = sum("mapping worker restarted" in t for t in flight.monitor.event_texts())
     worker = _mapping_worker(flight.stack.group.children["daemon"].pid)
     killed_at = time.monotonic()
     os.kill(worker.pid, signal.SIGKILL)
-    assert flight.monitor.wait_for(lambda: any("mapping worker restarted" in t for t in flight.monitor.event_texts()),
-                                   30.0), flight.monitor.event_texts()[-10:]
+    assert flight.monitor.wait_for(
+        lambda: sum("mapping worker restarted" in t for t in flight.monitor.event_texts()) > restarted_before, 30.0
+    ), flight.monitor.event_texts()[-10:]
     assert "hold" in flight.states_since(killed_at)
     assert any("mapping worker down" in t for t in flight.monitor.event_texts())
     flight.wait_state("exploring", timeout=20.0)
@@ -119,10 +121,17 @@ def test_killed_mapping_worker_holds_restarts_and_exploration_resumes(flight):
     assert flight.monitor.wait_for(lambda: flight.counter("map_updates") > updates, 10.0)
 
 
-def test_returns_home_on_low_battery_and_lands_near_the_take_off_point(sitl_flight):
+def test_killed_mapping_worker_holds_restarts_and_exploration_resumes(flight):
+    flight.wait_exploring()
+    _kill_the_mapping_worker_and_wait_for_exploring(flight)
+
+
+def test_returns_home_on_low_battery_after_a_mapping_worker_restart_and_lands_near_the_take_off_point(sitl_flight):
     # a flight of its own: a re-run of a test on the shared flight would find it landed already
     flight = sitl_flight(overrides={"exploration": {"cycle": {"done_confirmations": 1000}}})
     flight.wait_exploring()
+    time.sleep(10.0)  # a map worth checkpointing
+    _kill_the_mapping_worker_and_wait_for_exploring(flight)  # the way home is planned on the restarted map
     remaining = EXPLORE_SECONDS - (time.monotonic() - flight.exploring_at)
     if remaining > 0:
         time.sleep(remaining)
