@@ -15,8 +15,9 @@ rather than jitters. Textureless surfaces and the sky produce nothing, and pure 
 By default a frame reports every tracked landmark that has a depth. With ``msckf_period`` > 0 it reports
 them as OpenVINS publishes its clouds instead: the ``slam_points`` longest-tracked ones (``points_slam``)
 in every frame, each other one (``points_msckf``, a feature used in an update) once per period, at a
-random phase per track. A small obstacle's points then come and go between frames while the surface
-behind it stays, which is what distance-based obstacle filtering is for.
+random phase per track. Most landmarks are then missing from most frames, as in a real OpenVINS stream,
+and a map point that a frame does not report can lie inside that frame's free-space polyhedron (what
+distance-based obstacle filtering guards against).
 
 World frame ENU (m), camera frame OpenCV optical, stamps in seconds passed in by the caller.
 """
