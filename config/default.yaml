@@ -138,6 +138,7 @@ sim:
     landmark_density_scale: 1.0  # multiplies every face's texture density [features/m^2]
     slam_points: 0  # with msckf_period: the longest-tracked landmarks with a depth reported every frame
     msckf_period: 0.0  # other landmarks with a depth are reported once per period (0: every frame) [s]
+    point_hold: 0.0  # a reported landmark stays in the frames this long (as vio.openvins.point_hold) [s]
     odometry_rate: 100.0  # odometry messages per second [Hz]
     tracking_loss_rate: 0.0  # expected tracking losses per second (0: never) [1/s]
     tracking_loss_duration: 0.5  # length of one tracking loss [s]
@@ -201,6 +202,7 @@ vio:  # VIO adapter process (vio_adapters/)
     origin_epsilon: 1.0e-06  # points this close to the origin are dropped (OpenVINS's spurious point) [m]
     id_field: id  # PointCloud2 field holding landmark ids, used when present
     variance_field: covariance  # PointCloud2 field with the position variance, used when present [m^2]
+    point_hold: 0.5  # a point stays in the frames this long after its cloud (MSCKF points come once) [s]
   supervisor:  # child processes the adapter starts and restarts (empty command: not started)
     openvins_command: []  # argv that starts OpenVINS, e.g. [ros2, launch, ov_msckf, subscribe.launch.py]
     bridge_command: []  # argv that starts zenoh-bridge-ros2dds

@@ -8,7 +8,9 @@ Inputs are decoded ROS messages (rosbags message objects, from CDR or from a bag
 
 Each cloud is matched with the odometry at its stamp (a sample within ``stamp_tolerance``, else slerp/lerp between
 the two samples around it, waiting up to ``odometry_wait`` for the later one); clouds of several topics with the
-same stamp are merged into one :class:`VioFrame` with camera pose ``T_world_imu @ T_imu_cam``. ``now`` is the
+same stamp are merged into one :class:`VioFrame` with camera pose ``T_world_imu @ T_imu_cam``; the points of the
+last ``point_hold`` seconds that a frame lacks are added to it (:class:`RecentPoints`: an MSCKF feature is in one
+cloud only, and the mapping skips frames). ``now`` is the
 receive time on any monotonic clock (the bag's record time in replay). Every rejected input is counted in the
 injected :class:`DropCounter` under its topic and a reason; nothing raises out of ``feed_*`` or ``poll``.
 """
@@ -24,6 +26,7 @@ from rosbags.typesys.store import Typestore
 from scipy.spatial.transform import Rotation
 
 from monospheres_daemon.geometry import RigidTransform
+from monospheres_daemon.recent_points import RecentPoints
 from monospheres_daemon.vio import Odometry, TrackingStatus, VioFrame
 from monospheres_daemon.wire import DropCounter, VioStatus
 from vio_adapters.calibration import CameraCalibration
@@ -106,6 +109,7 @@ class OpenVinsFrameAssembler:
             for i, topic in enumerate(options.cloud_topics)
         }
         self._pending: dict[int, _PendingCloud] = {}
+        self._recent = RecentPoints(options.point_hold)
         self._clock_offset: float | None = None  # VIO stamp - receive time of the first accepted odometry
         self._last_odometry_at: float | None = None
         self._lost = False
@@ -261,10 +265,10 @@ class OpenVinsFrameAssembler:
             return None
         _, first = np.unique(all_ids, return_index=True)
         first.sort()
-        return VioFrame(
+        return self._recent.apply(VioFrame(
             pending.stamp, T_world_cam, self.calibration.camera, all_ids[first],
             np.concatenate(positions)[first], np.concatenate(quality)[first],
-        )  # fmt: skip
+        ))  # fmt: skip
 
     # --- status ------------------------------------------------------------------------------------
 
@@ -287,6 +291,7 @@ class OpenVinsFrameAssembler:
         self.odometry.clear()
         for tracker in self.trackers.values():
             tracker.reset()
+        self._recent.reset()
         self._pending.clear()
         self._clock_offset = None
         self._lost = False

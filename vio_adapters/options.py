@@ -35,6 +35,8 @@ class OpenVinsOptions:
     origin_epsilon: float = option(1e-6, lo=0.0, hi=1.0, unit="m", doc="points this close to the origin are dropped")
     id_field: str = option("id", doc="PointCloud2 field holding landmark ids, used when present")
     variance_field: str = option("covariance", doc="PointCloud2 field: position variance, used when present [m^2]")
+    point_hold: float = option(0.5, lo=0.0, hi=60.0, unit="s",
+                               doc="a point stays in the frames this long after its cloud (MSCKF points come once)")
 
 
 @dataclass(frozen=True)

@@ -46,6 +46,8 @@ class SensorOptions:
                               doc="with msckf_period: the longest-tracked landmarks with a depth reported every frame")
     msckf_period: float = option(0.0, lo=0.0, hi=60.0, unit="s",
                                  doc="other landmarks with a depth are reported once per period (0: every frame)")
+    point_hold: float = option(0.0, lo=0.0, hi=60.0, unit="s",
+                               doc="a reported landmark stays in the frames this long (as vio.openvins.point_hold)")
     odometry_rate: float = option(100.0, lo=1.0, hi=1000.0, unit="Hz", doc="odometry messages per second")
     tracking_loss_rate: float = option(0.0, lo=0.0, hi=10.0, unit="1/s",
                                        doc="expected tracking losses per second (0: never)")

@@ -17,7 +17,9 @@ them as OpenVINS publishes its clouds instead: the ``slam_points`` longest-track
 in every frame, each other one (``points_msckf``, a feature used in an update) once per period, at a
 random phase per track. Most landmarks are then missing from most frames, as in a real OpenVINS stream,
 and a map point that a frame does not report can lie inside that frame's free-space polyhedron (what
-distance-based obstacle filtering guards against).
+distance-based obstacle filtering guards against). ``point_hold`` then does what the OpenVINS adapter
+does with such a stream (:class:`~monospheres_daemon.recent_points.RecentPoints`): a reported landmark
+stays in the frames for that long, at its reported position.
 
 World frame ENU (m), camera frame OpenCV optical, stamps in seconds passed in by the caller.
 """
@@ -31,6 +33,7 @@ import trimesh
 from scipy.spatial import cKDTree
 
 from monospheres_daemon.geometry import R_BODY_FLU_CAM, CameraModel, FloatArray, RigidTransform
+from monospheres_daemon.recent_points import RecentPoints
 from monospheres_daemon.sim.dynamics import MulticopterState
 from monospheres_daemon.sim.options import SensorOptions
 from monospheres_daemon.sim.world import World
@@ -94,6 +97,7 @@ class SparseVioSensor:
         self._depth_z = np.zeros(n)
         self._lateral_z = np.zeros((n, 3))
         self._next_report = np.zeros(n)  # stamp (s) from which an MSCKF-style landmark is reported again
+        self._recent = RecentPoints(options.point_hold)
         self._next_id = 0
         self._last_frame_stamp: float | None = None
         self._loss_until = -np.inf
@@ -115,12 +119,13 @@ class SparseVioSensor:
         est_pose = drift @ T_world_cam
         if not (T_world_cam.is_finite() and math.isfinite(stamp)) or self._lost(stamp):
             self._reset_tracks()
+            self._recent.reset()
             return self._frame(stamp, est_pose, np.zeros(0, dtype=np.int64), np.zeros((0, 3)), np.zeros(0))
         visible = self._visible(T_world_cam)
         self._update_tracks(visible, T_world_cam.translation, stamp)
         ready = self._reported(visible[self._has_depth[visible]], stamp)
         positions, sigma = self._estimates(ready, T_world_cam.translation)
-        return self._frame(stamp, est_pose, self._track_id[ready], drift.apply(positions), sigma)
+        return self._recent.apply(self._frame(stamp, est_pose, self._track_id[ready], drift.apply(positions), sigma))
 
     def _frame(
         self, stamp: float, pose: RigidTransform, ids: np.ndarray, positions: FloatArray, quality: FloatArray

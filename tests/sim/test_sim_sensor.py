@@ -228,3 +228,17 @@ def test_openvins_style_reports_slam_points_every_frame_and_the_rest_once_per_pe
     assert 1 <= len(every_frame) <= 10 + 2  # the SLAM points (a few more as tracks hand over)
     gaps = np.concatenate([np.diff(ks) for i, ks in steady.items() if i not in every_frame])
     assert len(gaps) and gaps.min() == 10  # 0.5 s at 20 frames per second
+
+
+def test_point_hold_keeps_each_reported_landmark_in_the_frames_for_the_hold():
+    opts = SensorOptions(slam_points=10, msckf_period=0.5)
+    bare = _strafe(SparseVioSensor(_walls(), CAMERA, opts, seed=3), seconds=6.0)
+    held = _strafe(SparseVioSensor(_walls(), CAMERA, SensorOptions(slam_points=10, msckf_period=0.5, point_hold=0.475),
+                                   seed=3), seconds=6.0)
+    for k in range(40, len(held)):
+        recent = set()
+        for j in range(k - 9, k + 1):  # the reports of the last 0.475 s (frames at 20 per second)
+            recent |= set(bare[j].ids.tolist())
+        assert set(held[k].ids.tolist()) == recent
+        np.testing.assert_array_equal(held[k].ids[: len(bare[k])], bare[k].ids)
+    assert np.mean([len(f) for f in held[40:]]) > 2 * np.mean([len(f) for f in bare[40:]])

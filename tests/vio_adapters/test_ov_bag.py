@@ -95,7 +95,12 @@ def test_bag_outputs_report_status_and_count_bad_clouds(tmp_path, calibration):
     assert [s.status for s in statuses] == [TrackingStatus.OK]
     frames = [item for _, item in out if isinstance(item, VioFrame)]
     assert len(frames) == N
-    assert len([f for f in frames if len(f) == 4]) == 1  # only the MSCKF points survive at the NaN stamp
+    # at the NaN stamp (cloud 3) only the MSCKF points survive, and the SLAM points of the frame before are
+    # held in (vio.openvins.point_hold): the same ids and positions, after the frame's own points
+    bad, before = frames[3], frames[2]
+    assert len(bad) == 29 and not np.isin(before.ids[:25], bad.ids[:4]).any()
+    np.testing.assert_array_equal(bad.ids[4:], before.ids[:25])
+    np.testing.assert_array_equal(bad.positions[4:], before.positions[:25])
     assert drops.counts == {("ov_msckf/points_slam", "non_finite"): 1}
     times = [t for t, _ in out]
     assert times == sorted(times)
