@@ -29,17 +29,19 @@ class RecentPoints:
         self._positions = np.zeros((0, 3))
         self._quality = np.zeros(0)
         self._stamps = np.zeros(0)
+        self._newest = -np.inf  # stamp (s) of the newest frame applied
 
     def apply(self, frame: VioFrame) -> VioFrame:
         """``frame`` with the held points it lacks appended (its own points first, in their order).
 
-        Points reported more than ``hold`` before ``frame.stamp`` are forgotten; a frame older than a held
-        point's report (out of order) is returned unchanged and changes nothing.
+        Points reported more than ``hold`` before ``frame.stamp`` are forgotten; a frame older than the newest
+        one applied (out of order) is returned unchanged and changes nothing.
         """
         if self.hold <= 0.0:
             return frame
-        if len(self._stamps) and frame.stamp < self._stamps.max():
+        if frame.stamp < self._newest:
             return frame
+        self._newest = frame.stamp
         recent = self._stamps >= frame.stamp - self.hold
         missing = recent & ~np.isin(self._ids, frame.ids)
         out = VioFrame(

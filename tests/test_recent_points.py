@@ -39,6 +39,10 @@ def test_an_out_of_order_frame_passes_unchanged_and_changes_nothing():
     late = _frame(0.9, [7])
     assert hold.apply(late) is late
     assert hold.apply(_frame(1.1, [])).ids.tolist() == [1]
+    assert hold.apply(_frame(2.0, [])).ids.tolist() == []  # 1 expired: nothing held, yet 2.0 s is the newest
+    stale = _frame(1.9, [8])
+    assert hold.apply(stale) is stale
+    assert hold.apply(_frame(2.1, [])).ids.tolist() == []
 
 
 def test_reset_forgets_every_point():

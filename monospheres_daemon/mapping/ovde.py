@@ -106,11 +106,11 @@ class VirtualDepth:
         x_cam = self.grid_points(camera)
         keep = camera.in_fov(x_cam)
         known = tracked_cam if mapped_cam is None else np.vstack([tracked_cam, mapped_cam])
-        known = known[np.linalg.norm(known, axis=1) > 1e-9]
+        norms = np.linalg.norm(known, axis=1)
+        known, norms = known[norms > 1e-9], norms[norms > 1e-9]
         if len(known):
             rays = x_cam / np.linalg.norm(x_cam, axis=1, keepdims=True)
-            keep &= (rays @ (known / np.linalg.norm(known, axis=1, keepdims=True)).T).max(axis=1) < np.cos(
-                o.obstacle_cone_angle)
+            keep &= (rays @ (known / norms[:, None]).T).max(axis=1) < np.cos(o.obstacle_cone_angle)
             x_cam = rays * np.minimum(o.distance, _nearest_beside(rays, known, o.depth_cap_distance))[:, None]
         if real_mesh is not None and keep.any():
             uv, _ = camera.project(x_cam)
