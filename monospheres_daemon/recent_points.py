@@ -3,8 +3,10 @@
 OpenVINS publishes each MSCKF feature only in the update that uses it, so one of its frames holds few
 points, and the mapping, which takes the newest frame when it is free, never sees the points of the
 frames it skips. :class:`RecentPoints` adds to each frame the points reported within ``hold`` seconds
-before it and missing from it, at their last reported position, so that a frame carries what the
-VIO has located recently, as a tracker that reports every track in every frame does. The OpenVINS
+before it and missing from it, at their last reported position and flagged ``held``, so that a frame
+carries what the VIO has located recently, as a tracker that reports every track in every frame does.
+A held point may have gone out of sight since (an MSCKF feature is often reported as its track ends),
+so the mapping uses it as an obstacle only, never as a line of sight that opens free space. The OpenVINS
 adapter applies it (``vio.openvins.point_hold``), and so does the simulated VIO in its OpenVINS-style
 mode (``sim.sensor.point_hold``).
 """
@@ -32,7 +34,7 @@ class RecentPoints:
         self._newest = -np.inf  # stamp (s) of the newest frame applied
 
     def apply(self, frame: VioFrame) -> VioFrame:
-        """``frame`` with the held points it lacks appended (its own points first, in their order).
+        """``frame`` with the held points it lacks appended and flagged (its own points first, in their order).
 
         Points reported more than ``hold`` before ``frame.stamp`` are forgotten; a frame older than the newest
         one applied (out of order) is returned unchanged and changes nothing.
@@ -49,6 +51,7 @@ class RecentPoints:
             np.concatenate([frame.ids, self._ids[missing]]),
             np.vstack([frame.positions, self._positions[missing]]),
             np.concatenate([frame.quality, self._quality[missing]]),
+            np.concatenate([frame.held, np.ones(int(missing.sum()), dtype=bool)]),
         )  # fmt: skip
         self._ids = out.ids
         self._positions = out.positions

@@ -10,7 +10,7 @@ from enum import IntEnum
 
 import numpy as np
 
-from monospheres_daemon.geometry import CameraModel, FloatArray, RigidTransform
+from monospheres_daemon.geometry import BoolArray, CameraModel, FloatArray, RigidTransform
 
 
 class TrackingStatus(IntEnum):
@@ -34,6 +34,10 @@ class VioFrame:
         quality: ``(N,)`` position uncertainty (m): the depth standard deviation when the estimator
             provides it, else the distance from which the point was observed. Smaller is better;
             the mapping keeps points with ``quality < gamma``.
+        held: ``(N,)`` bool, True for a point that this frame does not measure but repeats from an
+            earlier report (:class:`~monospheres_daemon.recent_points.RecentPoints`); it may be hidden
+            from this camera, so the mapping takes it as an obstacle, not as a line of sight. None: no
+            point is held.
     """
 
     stamp: float
@@ -42,18 +46,22 @@ class VioFrame:
     ids: np.ndarray
     positions: FloatArray
     quality: FloatArray
+    held: BoolArray | None = None
 
     def __post_init__(self) -> None:
         ids = np.asarray(self.ids, dtype=np.int64).reshape(-1)
         pos = np.asarray(self.positions, dtype=np.float64).reshape(-1, 3)
         q = np.asarray(self.quality, dtype=np.float64).reshape(-1)
-        if not (len(ids) == len(pos) == len(q)):
+        held = np.zeros(len(ids), dtype=bool) if self.held is None else np.asarray(self.held, dtype=bool).reshape(-1)
+        if not (len(ids) == len(pos) == len(q) == len(held)):
             raise ValueError(
-                f"VioFrame arrays differ in length: ids {len(ids)}, positions {len(pos)}, quality {len(q)}"
+                f"VioFrame arrays differ in length: ids {len(ids)}, positions {len(pos)}, quality {len(q)}, "
+                f"held {len(held)}"
             )
         object.__setattr__(self, "ids", ids)
         object.__setattr__(self, "positions", pos)
         object.__setattr__(self, "quality", q)
+        object.__setattr__(self, "held", held)
 
     @property
     def camera_position(self) -> FloatArray:

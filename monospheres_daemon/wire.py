@@ -30,7 +30,7 @@ from monospheres_daemon.mapping.snapshot import MapSnapshot
 from monospheres_daemon.vio import Odometry, TrackingStatus, VioFrame
 
 MAGIC = b"MSPH"
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 DEFAULT_VEHICLE_ID = "uav1"
 
 #: Hard caps on array sizes a decoder accepts (a larger message is refused, not truncated).
@@ -285,6 +285,7 @@ def _vio_frame_body(f: VioFrame) -> bytes:
             f.ids.astype("<i8").tobytes(),
             f.positions.astype("<f4").tobytes(),
             f.quality.astype("<f4").tobytes(),
+            f.held.astype("<u1").tobytes(),
         ]
     )
 
@@ -462,7 +463,10 @@ def _decode_vio_frame(r: _Reader, stamp: float) -> VioFrame:
     ids = r.array("<i8", n, "ids")
     positions = r.array("<f4", 3 * n, "positions").reshape(n, 3)
     quality = r.array("<f4", n, "quality")
-    return VioFrame(stamp, pose, camera, ids, positions, quality)
+    held = r.array("<u1", n, "held flags")
+    if (held > 1).any():
+        raise WireDecodeError("malformed", "VIO_FRAME: a held flag is neither 0 nor 1")
+    return VioFrame(stamp, pose, camera, ids, positions, quality, held.astype(bool))
 
 
 def _decode_status(r: _Reader, stamp: float) -> VioStatus:

@@ -29,6 +29,7 @@ def test_a_point_stays_for_the_hold_at_its_last_report_and_then_goes():
     assert out.ids.tolist() == [3, 2, 1]  # the frame's own points first
     np.testing.assert_array_equal(out.positions[1], [2.0, 1.0, 5.0])
     assert out.quality.tolist() == [2.1, 1.1, 0.1]
+    assert out.held.tolist() == [False, True, True]  # 2 and 1 are repeated, not measured in this frame
     assert hold.apply(_frame(0.6, [3], x=2.0)).ids.tolist() == [3, 2]  # 1 was last reported at 0.0 s
     assert hold.apply(_frame(0.75, [], x=2.0)).ids.tolist() == [3]
 

@@ -33,6 +33,7 @@ def vio_frame(n=50):
         np.arange(n) * 7 + 3,
         RNG.uniform(-20, 20, (n, 3)),
         RNG.uniform(0.1, 5, n),
+        np.arange(n) % 3 == 0,  # some points held from earlier reports
     )
 
 
@@ -143,7 +144,7 @@ def with_header(data: bytes, **fields) -> bytes:
     return header + data[wire.HEADER_SIZE :]
 
 
-def frame_bytes_with(positions=None, quality=None, quaternion=None):
+def frame_bytes_with(positions=None, quality=None, quaternion=None, held=None):
     """A VIO frame's bytes with one field replaced verbatim (bypassing the encoder's float conversions)."""
     data = bytearray(wire.encode(vio_frame(5)))
     body = wire.HEADER_SIZE
@@ -154,6 +155,8 @@ def frame_bytes_with(positions=None, quality=None, quaternion=None):
         data[points_at : points_at + 60] = np.asarray(positions, "<f4").tobytes()
     if quality is not None:
         data[points_at + 60 : points_at + 80] = np.asarray(quality, "<f4").tobytes()
+    if held is not None:
+        data[points_at + 80 : points_at + 85] = np.asarray(held, "<u1").tobytes()
     return bytes(data)
 
 
@@ -173,6 +176,9 @@ def test_malformed_variants_are_rejected_with_their_reason():
     for reason, data in cases.items():
         assert reason_of(MessageType.VIO_FRAME, data) == reason, reason
     assert reason_of(MessageType.VIO_FRAME, frame_bytes_with(quality=[1, 1, np.inf, 1, 1])) == "non_finite"
+    assert reason_of(MessageType.VIO_FRAME, frame_bytes_with(held=[0, 1, 2, 0, 0])) == "malformed"
+    assert wire.decode(MessageType.VIO_FRAME, frame_bytes_with(held=[0, 1, 1, 0, 0])).held.tolist() == [
+        False, True, True, False, False]
     assert reason_of(MessageType.VIO_FRAME, with_header(good, stamp=float("nan"))) == "non_finite"
     assert reason_of(MessageType.VIO_FRAME, good[:10]) == "truncated"
     assert reason_of(MessageType.ODOMETRY, good) == "wrong_type"
@@ -189,11 +195,11 @@ def test_nan_pose_and_bad_json_are_rejected():
     data[wire.HEADER_SIZE + 32 : wire.HEADER_SIZE + 40] = struct.pack("<d", np.inf)
     assert reason_of(MessageType.ODOMETRY, bytes(data)) == "non_finite"
     body = b"not json"
-    bad_state = struct.pack("<4sHHdII", wire.MAGIC, 1, MessageType.STATE, 0.0, 4 + len(body), 0)
+    bad_state = struct.pack("<4sHHdII", wire.MAGIC, wire.SCHEMA_VERSION, MessageType.STATE, 0.0, 4 + len(body), 0)
     assert reason_of(MessageType.STATE, bad_state + struct.pack("<I", len(body)) + body) == "malformed"
     doc = b'{"mission_state": 1, "flight_mode": "x", "armed": true, "battery": 1, "position": [0,0,0], "yaw": 0,'
     doc += b' "counters": {}}'
-    wrong = struct.pack("<4sHHdII", wire.MAGIC, 1, MessageType.STATE, 0.0, 4 + len(doc), 0)
+    wrong = struct.pack("<4sHHdII", wire.MAGIC, wire.SCHEMA_VERSION, MessageType.STATE, 0.0, 4 + len(doc), 0)
     assert reason_of(MessageType.STATE, wrong + struct.pack("<I", len(doc)) + doc) == "malformed"
 
 

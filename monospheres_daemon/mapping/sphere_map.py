@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial import cKDTree
 
-from monospheres_daemon.geometry import FloatArray, RigidTransform
+from monospheres_daemon.geometry import BoolArray, FloatArray, RigidTransform
 from monospheres_daemon.mapping.depth_mesh import DepthMesh, build_depth_mesh
 from monospheres_daemon.mapping.frontiers import Frontiers
 from monospheres_daemon.mapping.obstacle_points import ObstaclePoints
@@ -101,10 +101,10 @@ class SphereMap:
             self._fill_sizes(report)
             return report
         T = frame.T_world_cam
-        stable_cam, tracked_cam = self._filter_points(frame, c)
+        stable_cam, stable_held, tracked_cam = self._filter_points(frame, c)
         timer.lap("filter")
 
-        real_mesh = build_depth_mesh(stable_cam, frame.camera)
+        real_mesh = build_depth_mesh(stable_cam[~stable_held], frame.camera)
         if real_mesh is None and len(stable_cam) >= 3:
             c.degenerate_triangulation += 1
             self._log_bad("degenerate", "mapping: degenerate triangulation (collinear or duplicate pixels)")
@@ -154,32 +154,35 @@ class SphereMap:
         self._fill_sizes(report)
         return report
 
-    def _filter_points(self, frame: VioFrame, c: UpdateCounts) -> tuple[FloatArray, FloatArray]:
-        """Camera-frame stable points for the mesh and all tracked points in front (for the OVDE veto)."""
+    def _filter_points(self, frame: VioFrame, c: UpdateCounts) -> tuple[FloatArray, BoolArray, FloatArray]:
+        """Camera-frame stable points, which of them are held (obstacles only, not in the depth mesh), and
+        all tracked points in front (for the OVDE veto)."""
         o = self.options
-        pos, q = frame.positions, frame.quality
+        pos, q, held = frame.positions, frame.quality, frame.held
         finite = np.isfinite(pos).all(axis=1) & ~np.isnan(q)
         c.dropped_nonfinite = int((~finite).sum())
         if c.dropped_nonfinite:
             self._log_bad("nonfinite", f"mapping: dropped {c.dropped_nonfinite} non-finite points")
-        pos, q = pos[finite], q[finite]
+        pos, q, held = pos[finite], q[finite], held[finite]
         if len(pos) > o.max_points_per_frame:
-            best = np.argsort(q, kind="stable")[: o.max_points_per_frame]
+            best = np.sort(np.argsort(q, kind="stable")[: o.max_points_per_frame])
             c.truncated = len(pos) - len(best)
             self._log_bad("truncated", f"mapping: frame cut from {len(pos)} to {len(best)} points")
-            pos, q = pos[np.sort(best)], q[np.sort(best)]
+            pos, q, held = pos[best], q[best], held[best]
         p_cam = frame.T_world_cam.inverse().apply(pos)
         uv, valid = frame.camera.project(p_cam)
         c.dropped_behind_camera = int((~valid).sum())
         in_image = valid & frame.camera.in_image(uv)
         c.dropped_outside_image = int((valid & ~in_image).sum())
         tracked = p_cam[in_image]
-        q = q[in_image]
+        q, held = q[in_image], held[in_image]
         stable = q < o.gamma
         c.dropped_unstable = int((~stable).sum())
         near = np.linalg.norm(tracked, axis=1) <= o.max_new_point_distance
         c.dropped_too_far = int((stable & ~near).sum())
-        return tracked[stable & near], tracked
+        keep = stable & near
+        c.held_points = int((keep & held).sum())
+        return tracked[keep], held[keep], tracked
 
     def _mapped_near(self, T_world_cam: RigidTransform) -> FloatArray:
         """The map's obstacle points within OVDE's virtual distance of the camera, in the camera frame."""

@@ -100,6 +100,36 @@ def test_far_points_are_replaced_by_the_same_surface_seen_from_closer() -> None:
     np.testing.assert_array_equal(np.sort(s2.obstacle_distances), np.sort(s.obstacle_distances))
 
 
+
+def _panel_run(hidden_held: bool) -> tuple[int, int, int]:
+    """A far wall seen past a sparse panel, its hidden part repeated as held points (or as measured ones).
+
+    Returns the probes behind the panel inside a sphere, the hidden points in the map, and the held count.
+    """
+    m = SphereMap(NO_OVDE)
+    eye = np.array([0.0, 0.0, 2.0])
+    panel = wall(5.0, y_half=2.0, z_lo=0.0, z_hi=4.0, spacing=1.5)
+    f = frame(np.vstack([panel, wall(14.0, spacing=1.0)]), camera_pose(eye))
+    on_panel = eye + (f.positions - eye) * (5.0 / np.maximum(f.positions[:, :1] - eye[0], 1e-9))
+    behind_panel = (np.abs(on_panel[:, 1]) < 2.0) & (on_panel[:, 2] > 0.0) & (on_panel[:, 2] < 4.0)
+    hidden = (f.positions[:, 0] > 13.0) & behind_panel
+    f = dataclasses.replace(f, held=hidden if hidden_held else None)
+    for k in range(5):
+        report = m.update(dataclasses.replace(f, stamp=0.1 * k))
+    s = m.snapshot()
+    behind = np.stack(np.meshgrid(np.arange(5.5, 13.5, 0.5), np.arange(-1.5, 1.6, 0.5), np.arange(0.5, 3.6, 0.5)), -1)
+    in_sphere = _inside_any_sphere(behind.reshape(-1, 3), s.sphere_centers, s.sphere_radii)
+    mapped = _near(f.positions[hidden], s.obstacle_points, tol=0.05)
+    return int(in_sphere.sum()), int(mapped.sum()), report.counts.held_points
+
+
+def test_held_points_are_obstacles_but_open_no_free_space_through_what_hides_them() -> None:
+    opened, mapped, held = _panel_run(hidden_held=True)
+    assert held > 50 and mapped == held  # every hidden point is in the map as an obstacle point
+    assert opened == 0
+    opened_measured, _, held_measured = _panel_run(hidden_held=False)
+    assert held_measured == 0 and opened_measured > 20  # as lines of sight they open space behind the panel
+
 def _field_run(options: MappingOptions, poses: list[RigidTransform]) -> tuple[np.ndarray, int]:
     m = SphereMap(options)
     g = ground(-40, 60, 60, spacing=1.0)

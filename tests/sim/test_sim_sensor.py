@@ -241,4 +241,5 @@ def test_point_hold_keeps_each_reported_landmark_in_the_frames_for_the_hold():
             recent |= set(bare[j].ids.tolist())
         assert set(held[k].ids.tolist()) == recent
         np.testing.assert_array_equal(held[k].ids[: len(bare[k])], bare[k].ids)
+        assert held[k].held.tolist() == [False] * len(bare[k]) + [True] * (len(held[k]) - len(bare[k]))
     assert np.mean([len(f) for f in held[40:]]) > 2 * np.mean([len(f) for f in bare[40:]])

@@ -101,6 +101,7 @@ def test_bag_outputs_report_status_and_count_bad_clouds(tmp_path, calibration):
     assert len(bad) == 29 and not np.isin(before.ids[:25], bad.ids[:4]).any()
     np.testing.assert_array_equal(bad.ids[4:], before.ids[:25])
     np.testing.assert_array_equal(bad.positions[4:], before.positions[:25])
+    assert bad.held.tolist() == [False] * 4 + [True] * 25 and not before.held.any()
     assert drops.counts == {("ov_msckf/points_slam", "non_finite"): 1}
     times = [t for t, _ in out]
     assert times == sorted(times)
