@@ -6,7 +6,7 @@ frames it skips. :class:`RecentPoints` adds to each frame the points reported wi
 before it and missing from it, at their last reported position and flagged ``held``, so that a frame
 carries what the VIO has located recently, as a tracker that reports every track in every frame does.
 A held point may have gone out of sight since (an MSCKF feature is often reported as its track ends),
-so the mapping uses it as an obstacle only, never as a line of sight that opens free space. The OpenVINS
+so the mapping does not let one hidden behind a nearer surface open free space. The OpenVINS
 adapter applies it (``vio.openvins.point_hold``), and so does the simulated VIO in its OpenVINS-style
 mode (``sim.sensor.point_hold``).
 """

@@ -36,8 +36,7 @@ class VioFrame:
             the mapping keeps points with ``quality < gamma``.
         held: ``(N,)`` bool, True for a point that this frame does not measure but repeats from an
             earlier report (:class:`~monospheres_daemon.recent_points.RecentPoints`); it may be hidden
-            from this camera, so the mapping takes it as an obstacle, not as a line of sight. None: no
-            point is held.
+            from this camera, so the mapping does not trust it as a line of sight. None: no point is held.
     """
 
     stamp: float

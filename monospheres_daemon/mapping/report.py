@@ -17,6 +17,7 @@ class UpdateCounts:
     dropped_too_far: int = 0
     truncated: int = 0
     held_points: int = 0
+    held_hidden: int = 0
     mesh_points: int = 0
     degenerate_triangulation: int = 0
     virtual_points_used: int = 0

@@ -104,8 +104,9 @@ class SphereMap:
         stable_cam, stable_held, tracked_cam = self._filter_points(frame, c)
         timer.lap("filter")
 
-        real_mesh = build_depth_mesh(stable_cam[~stable_held], frame.camera)
-        if real_mesh is None and len(stable_cam) >= 3:
+        mesh_cam = self._mesh_points(stable_cam, stable_held, frame, c)
+        real_mesh = build_depth_mesh(mesh_cam, frame.camera)
+        if real_mesh is None and len(mesh_cam) >= 3:
             c.degenerate_triangulation += 1
             self._log_bad("degenerate", "mapping: degenerate triangulation (collinear or duplicate pixels)")
         c.mesh_points = 0 if real_mesh is None else len(real_mesh.points_cam)
@@ -183,6 +184,29 @@ class SphereMap:
         keep = stable & near
         c.held_points = int((keep & held).sum())
         return tracked[keep], held[keep], tracked
+
+    def _mesh_points(self, stable_cam: FloatArray, held: BoolArray, frame: VioFrame, c: UpdateCounts) -> FloatArray:
+        """The stable points that span the depth mesh: the measured ones, and the held ones not hidden.
+
+        A held point is hidden if it lies behind the depth mesh of the measured points by more than
+        ``held_hidden_margin`` (or 10 % of the mesh depth): a nearer surface has come between it and the
+        camera, and as a vertex it would open free space through that surface. Held points are kept
+        otherwise (most are still in sight, and without them the mesh misses near surfaces), and all of
+        them when the measured points span no mesh.
+        """
+        if not held.any():
+            return stable_cam
+        measured = build_depth_mesh(stable_cam[~held], frame.camera)
+        if measured is None:
+            return stable_cam
+        distance = np.linalg.norm(stable_cam[held], axis=1)
+        surface = FreeSpacePolyhedron(measured, frame.T_world_cam, frame.camera)
+        depth = surface.depth_along_rays(stable_cam[held] / distance[:, None])  # -inf off the mesh
+        hidden = np.isfinite(depth) & (distance > depth + np.maximum(self.options.held_hidden_margin, 0.1 * depth))
+        c.held_hidden = int(hidden.sum())
+        keep = ~held
+        keep[held] = ~hidden
+        return stable_cam[keep]
 
     def _mapped_near(self, T_world_cam: RigidTransform) -> FloatArray:
         """The map's obstacle points within OVDE's virtual distance of the camera, in the camera frame."""

@@ -9,6 +9,7 @@ from mapping_frames import camera_pose, frame, ground, visible, wall
 
 from monospheres_daemon.geometry import RigidTransform
 from monospheres_daemon.mapping.options import MappingOptions, OvdeOptions
+from monospheres_daemon.mapping.report import UpdateCounts
 from monospheres_daemon.mapping.sphere_map import SphereMap
 from monospheres_daemon.mapping.sphere_passage import passable
 from monospheres_daemon.vio import VioFrame
@@ -101,10 +102,11 @@ def test_far_points_are_replaced_by_the_same_surface_seen_from_closer() -> None:
 
 
 
-def _panel_run(hidden_held: bool) -> tuple[int, int, int]:
-    """A far wall seen past a sparse panel, its hidden part repeated as held points (or as measured ones).
+def _panel_run(held_part: str) -> tuple[int, int, UpdateCounts]:
+    """A far wall seen past a sparse panel; ``held_part`` ("hidden", "visible" or "none") of the far wall
+    comes as held points, the rest as measured ones.
 
-    Returns the probes behind the panel inside a sphere, the hidden points in the map, and the held count.
+    Returns the probes behind the panel inside a sphere, the hidden points in the map, and the counts.
     """
     m = SphereMap(NO_OVDE)
     eye = np.array([0.0, 0.0, 2.0])
@@ -112,23 +114,36 @@ def _panel_run(hidden_held: bool) -> tuple[int, int, int]:
     f = frame(np.vstack([panel, wall(14.0, spacing=1.0)]), camera_pose(eye))
     on_panel = eye + (f.positions - eye) * (5.0 / np.maximum(f.positions[:, :1] - eye[0], 1e-9))
     behind_panel = (np.abs(on_panel[:, 1]) < 2.0) & (on_panel[:, 2] > 0.0) & (on_panel[:, 2] < 4.0)
-    hidden = (f.positions[:, 0] > 13.0) & behind_panel
-    f = dataclasses.replace(f, held=hidden if hidden_held else None)
+    far = f.positions[:, 0] > 13.0
+    hidden = far & behind_panel
+    held = {"hidden": hidden, "visible": far & ~behind_panel, "none": None}[held_part]
+    f = dataclasses.replace(f, held=held)
     for k in range(5):
         report = m.update(dataclasses.replace(f, stamp=0.1 * k))
     s = m.snapshot()
     behind = np.stack(np.meshgrid(np.arange(5.5, 13.5, 0.5), np.arange(-1.5, 1.6, 0.5), np.arange(0.5, 3.6, 0.5)), -1)
     in_sphere = _inside_any_sphere(behind.reshape(-1, 3), s.sphere_centers, s.sphere_radii)
     mapped = _near(f.positions[hidden], s.obstacle_points, tol=0.05)
-    return int(in_sphere.sum()), int(mapped.sum()), report.counts.held_points
+    return int(in_sphere.sum()), int(mapped.sum()), report.counts
 
 
-def test_held_points_are_obstacles_but_open_no_free_space_through_what_hides_them() -> None:
-    opened, mapped, held = _panel_run(hidden_held=True)
-    assert held > 50 and mapped == held  # every hidden point is in the map as an obstacle point
+def test_held_points_hidden_behind_a_surface_are_obstacles_but_open_no_free_space_through_it() -> None:
+    opened, mapped, counts = _panel_run("hidden")
+    # all but a few next to the panel's edge, where a measured triangle joins the panel to the far wall
+    assert counts.held_points > 50 and counts.held_hidden >= 0.9 * counts.held_points
+    assert mapped == counts.held_points  # every hidden point is in the map as an obstacle point
     assert opened == 0
-    opened_measured, _, held_measured = _panel_run(hidden_held=False)
-    assert held_measured == 0 and opened_measured > 20  # as lines of sight they open space behind the panel
+    opened_measured, _, counts_measured = _panel_run("none")
+    assert counts_measured.held_points == 0 and opened_measured > 20  # as lines of sight they open the panel
+
+
+def test_held_points_in_sight_span_the_depth_mesh_like_measured_ones() -> None:
+    _, _, counts = _panel_run("visible")
+    _, _, measured = _panel_run("none")
+    # a few far points beside the panel's edge lie behind such a joining triangle and count as hidden
+    assert counts.held_points > 50 and counts.held_hidden <= 0.05 * counts.held_points
+    assert counts.mesh_points == measured.mesh_points - counts.held_hidden
+
 
 def _field_run(options: MappingOptions, poses: list[RigidTransform]) -> tuple[np.ndarray, int]:
     m = SphereMap(options)
