@@ -156,8 +156,8 @@ class SphereMap:
         return report
 
     def _filter_points(self, frame: VioFrame, c: UpdateCounts) -> tuple[FloatArray, BoolArray, FloatArray]:
-        """Camera-frame stable points, which of them are held (obstacles only, not in the depth mesh), and
-        all tracked points in front (for the OVDE veto)."""
+        """Camera-frame stable points, which of them are held (see :meth:`_mesh_points`), and all tracked
+        points in front (for the OVDE veto)."""
         o = self.options
         pos, q, held = frame.positions, frame.quality, frame.held
         finite = np.isfinite(pos).all(axis=1) & ~np.isnan(q)
