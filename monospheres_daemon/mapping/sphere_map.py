@@ -199,9 +199,10 @@ class SphereMap:
         measured = build_depth_mesh(stable_cam[~held], frame.camera)
         if measured is None:
             return stable_cam
-        distance = np.linalg.norm(stable_cam[held], axis=1)
+        held_cam = stable_cam[held]
+        distance = np.linalg.norm(held_cam, axis=1)
         surface = FreeSpacePolyhedron(measured, frame.T_world_cam, frame.camera)
-        depth = surface.depth_along_rays(stable_cam[held] / distance[:, None])  # -inf off the mesh
+        depth = surface.depth_along_rays(held_cam / distance[:, None])  # -inf off the mesh
         hidden = np.isfinite(depth) & (distance > depth + np.maximum(self.options.held_hidden_margin, 0.1 * depth))
         c.held_hidden = int(hidden.sum())
         keep = ~held
