@@ -54,6 +54,10 @@ class MappingOptions:
         0.5, lo=0.0, hi=100.0, unit="m",
         doc="a held point this far (or 10 % of the depth, if more) behind the measured points' depth mesh is hidden",
     )  # fmt: skip
+    depth_shrink: float = option(
+        0.0, lo=0.0, hi=0.5,
+        doc="P_f ends this fraction of its depth short of the depth mesh (monocular depth error grows with depth)",
+    )  # fmt: skip
     xi: float = option(0.3, lo=0.01, hi=10.0, unit="m", doc="obstacle point resolution (DBOF replacement radius)")
     alpha: float = option(1.1, lo=1.0, hi=10.0, doc="DBOF: delete a point in P_f only if closer than alpha*d_m")
     dbof_enabled: bool = option(True, doc="distance-based obstacle filtering (off: delete every point in P_f)")

@@ -104,7 +104,8 @@ class SphereMap:
         stable_cam, stable_held, tracked_cam = self._filter_points(frame, c)
         timer.lap("filter")
 
-        mesh_cam = self._mesh_points(stable_cam, stable_held, frame, c)
+        shrink = 1.0 - self.options.depth_shrink
+        mesh_cam = self._mesh_points(stable_cam, stable_held, frame, c) * shrink
         real_mesh = build_depth_mesh(mesh_cam, frame.camera)
         if real_mesh is None and len(mesh_cam) >= 3:
             c.degenerate_triangulation += 1
@@ -117,7 +118,7 @@ class SphereMap:
         if len(virtual_cam):
             base = real_mesh.points_cam if real_mesh is not None else np.zeros((0, 3))
             flags = np.r_[np.zeros(len(base), dtype=bool), np.ones(len(virtual_cam), dtype=bool)]
-            full_mesh = build_depth_mesh(np.vstack([base, virtual_cam]), frame.camera, flags)
+            full_mesh = build_depth_mesh(np.vstack([base, virtual_cam * shrink]), frame.camera, flags)
             if full_mesh is None:
                 full_mesh = real_mesh
             else:

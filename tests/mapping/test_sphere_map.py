@@ -46,6 +46,24 @@ def test_spheres_fill_the_space_before_a_wall_and_never_cross_it() -> None:
     assert s.version == 10
 
 
+def _wall_run(depth_shrink: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    m = SphereMap(dataclasses.replace(NO_OVDE, depth_shrink=depth_shrink))
+    for k in range(10):
+        m.update(frame(wall(10.0, spacing=1.0), camera_pose((0.0, 0.0, 2.0)), stamp=0.1 * k))
+    s = m.snapshot()
+    return s.sphere_centers, s.sphere_radii, s.obstacle_points
+
+
+def test_depth_shrink_ends_free_space_short_of_the_surface_and_leaves_the_points_on_it() -> None:
+    # P_f is scaled about the camera (x = 0): the wall at x = 10 m bounds it at x = 9 m.
+    c, r, points = _wall_run(0.1)
+    assert len(r) >= 5
+    assert (c[:, 0] + r <= 9.0 + 1e-6).all()
+    assert np.allclose(points[:, 0], 10.0)
+    c0, r0, _ = _wall_run(0.0)
+    assert (c0[:, 0] + r0).max() > 9.3
+
+
 def _pole(x: float = 6.0) -> np.ndarray:
     """A thin pole: one column of texture points, spaced wider than xi."""
     z = np.arange(0.2, 4.0, 0.4)
