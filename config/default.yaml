@@ -6,7 +6,7 @@ mapping:
   max_points_per_frame: 2000  # larger frames are cut to this many points
   max_new_point_distance: 20.0  # farther tracked points are not inserted as obstacles [m]
   held_hidden_margin: 0.5  # a held point this far (or 10 % of the depth, if more) behind the measured points' depth mesh is hidden [m]
-  depth_shrink: 0.0  # P_f ends this fraction of its depth short of the depth mesh (monocular depth error grows with depth)
+  depth_shrink: 0.03  # P_f ends this fraction of its depth short of the depth mesh (monocular depth error grows with depth)
   xi: 0.3  # obstacle point resolution (DBOF replacement radius) [m]
   alpha: 1.1  # DBOF: delete a point in P_f only if closer than alpha*d_m
   dbof_enabled: true  # distance-based obstacle filtering (off: delete every point in P_f)

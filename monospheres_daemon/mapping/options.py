@@ -55,7 +55,7 @@ class MappingOptions:
         doc="a held point this far (or 10 % of the depth, if more) behind the measured points' depth mesh is hidden",
     )  # fmt: skip
     depth_shrink: float = option(
-        0.0, lo=0.0, hi=0.5,
+        0.03, lo=0.0, hi=0.5,
         doc="P_f ends this fraction of its depth short of the depth mesh (monocular depth error grows with depth)",
     )  # fmt: skip
     xi: float = option(0.3, lo=0.01, hi=10.0, unit="m", doc="obstacle point resolution (DBOF replacement radius)")
