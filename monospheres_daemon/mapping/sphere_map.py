@@ -1,8 +1,9 @@
 """SphereMap: one synchronous map update per VIO frame (Section IV of the paper), plus save and load.
 
 Pipeline per frame: filter the points -> depth mesh F_d -> OVDE virtual points -> free-space polyhedra
-(SLAM points only, and with virtual points) -> DBOF on the obstacle points -> sphere radii update and
-new spheres -> graph edges and redundancy -> frontiers. All work is bounded by the visible region.
+(SLAM points only, and with virtual points; both end ``depth_shrink`` of their depth short of the mesh
+points) -> DBOF on the obstacle points -> sphere radii update and new spheres -> graph edges and
+redundancy -> frontiers. All work is bounded by the visible region.
 """
 
 from __future__ import annotations
