@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from numpy.typing import NDArray
@@ -37,6 +38,38 @@ class DepthMesh:
     def virtual_triangles(self) -> BoolArray:
         """``(T,)`` triangles with at least one virtual vertex."""
         return self.virtual[self.triangles].any(axis=1)
+
+    @cached_property
+    def _planes(self) -> tuple[FloatArray, FloatArray]:
+        """Per triangle, the (unnormalised) normal ``n`` and offset ``n . a`` of its plane."""
+        tri = self.points_cam[self.triangles]
+        normals = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+        return normals, np.einsum("ij,ij->i", normals, tri[:, 0])
+
+    def ray_hits(self, points_cam: FloatArray, camera: CameraModel) -> tuple[FloatArray, FloatArray]:
+        """Per camera-frame point ``(N, 3)``: its distance (m) from the camera, and the distance at which
+        its ray meets the mesh; the hit is ``-inf`` where the pixel is outside the triangulation or the
+        point is not in front of the camera. ``camera`` must be the one the mesh was built with.
+        """
+        rng = np.linalg.norm(points_cam, axis=1)
+        hit = np.full(len(points_cam), -np.inf)
+        uv, valid = camera.project(points_cam)
+        idx = np.nonzero(valid)[0]
+        if len(idx) == 0:
+            return rng, hit
+        simplex = self.triangulation.find_simplex(uv[idx])
+        ok = simplex >= 0
+        idx, simplex = idx[ok], simplex[ok]
+        d = points_cam[idx] / rng[idx, None]
+        normals, offsets = self._planes
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = offsets[simplex] / np.einsum("ij,ij->i", normals[simplex], d)
+        hit[idx] = np.where(np.isfinite(t) & (t > 0), t, -np.inf)
+        return rng, hit
+
+    def depth_along_rays(self, rays_cam: FloatArray, camera: CameraModel) -> FloatArray:
+        """Distance (m) from the camera to the mesh along unit camera-frame rays; ``-inf`` where a ray misses."""
+        return self.ray_hits(np.asarray(rays_cam, dtype=np.float64).reshape(-1, 3), camera)[1]
 
 
 def build_depth_mesh(points_cam: FloatArray, camera: CameraModel, virtual: BoolArray | None = None) -> DepthMesh | None:

@@ -79,8 +79,6 @@ class FreeSpacePolyhedron:
         self._T_cam_world = T_world_cam.inverse()
         v = mesh.points_cam
         tri = v[mesh.triangles]
-        self._normals = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-        self._offsets = np.einsum("ij,ij->i", self._normals, tri[:, 0])
         side = np.stack(
             [np.zeros((len(mesh.boundary_edges), 3)), v[mesh.boundary_edges[:, 0]], v[mesh.boundary_edges[:, 1]]],
             axis=1,
@@ -107,38 +105,17 @@ class FreeSpacePolyhedron:
     def camera_position(self) -> FloatArray:
         return self.T_world_cam.translation
 
-    def _ray_hits(self, points_cam: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """Per camera-frame point: its distance from the camera and the distance at which its ray meets F_d.
-
-        The hit distance is ``-inf`` where the pixel is outside the triangulation or the point is not in
-        front of the camera.
-        """
-        rng = np.linalg.norm(points_cam, axis=1)
-        hit = np.full(len(points_cam), -np.inf)
-        uv, valid = self.camera.project(points_cam)
-        idx = np.nonzero(valid)[0]
-        if len(idx) == 0:
-            return rng, hit
-        simplex = self.mesh.triangulation.find_simplex(uv[idx])
-        ok = simplex >= 0
-        idx, simplex = idx[ok], simplex[ok]
-        d = points_cam[idx] / rng[idx, None]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t = self._offsets[simplex] / np.einsum("ij,ij->i", self._normals[simplex], d)
-        hit[idx] = np.where(np.isfinite(t) & (t > 0), t, -np.inf)
-        return rng, hit
-
     def contains(self, points: FloatArray, depth_margin: float = 0.0) -> BoolArray:
         """Whether world points lie inside P_f, at least ``depth_margin`` (m) in front of F_d along their ray."""
         p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
         if len(p) == 0:
             return np.zeros(0, dtype=bool)
-        rng, hit = self._ray_hits(self._T_cam_world.apply(p))
+        rng, hit = self.mesh.ray_hits(self._T_cam_world.apply(p), self.camera)
         return rng < hit - depth_margin
 
     def depth_along_rays(self, rays_cam: FloatArray) -> FloatArray:
         """Distance (m) from the camera to F_d along unit camera-frame rays; ``-inf`` where a ray misses."""
-        return self._ray_hits(np.asarray(rays_cam, dtype=np.float64).reshape(-1, 3))[1]
+        return self.mesh.depth_along_rays(rays_cam, self.camera)
 
     def unsigned_distance(
         self, points: FloatArray, cap: float | FloatArray = np.inf, floor: float | FloatArray = -np.inf

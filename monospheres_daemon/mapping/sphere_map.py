@@ -203,8 +203,7 @@ class SphereMap:
             return stable_cam
         held_cam = stable_cam[held]
         distance = np.linalg.norm(held_cam, axis=1)
-        surface = FreeSpacePolyhedron(measured, frame.T_world_cam, frame.camera)
-        depth = surface.depth_along_rays(held_cam / distance[:, None])  # -inf off the mesh
+        depth = measured.depth_along_rays(held_cam / distance[:, None], frame.camera)  # -inf off the mesh
         hidden = np.isfinite(depth) & (distance > depth + np.maximum(self.options.held_hidden_margin, 0.1 * depth))
         c.held_hidden = int(hidden.sum())
         keep = ~held
