@@ -19,6 +19,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from scipy.spatial import cKDTree
 
+from monospheres_daemon.exploration.flown_trail import trail_crossings
 from monospheres_daemon.exploration.free_space import as_points
 from monospheres_daemon.exploration.next_best_view import ranked_viewpoints, viewpoint_scores
 from monospheres_daemon.exploration.options import ExplorationOptions
@@ -34,6 +35,8 @@ PATH_ATTEMPTS = 5
 BRIDGE_GAP = 4.0
 #: Nearest reachable spheres considered per unreachable sphere for the narrowest gap.
 BRIDGE_NEIGHBOURS = 8
+#: Longest stretch (m) of flown trail without usable spheres that a path back along it may cross.
+TRAIL_GAP = 50.0
 
 
 class PlanStatus(enum.Enum):
@@ -218,6 +221,61 @@ class Explorer:
         i, j = np.unravel_index(int(np.argmin(np.where(ok, gap, np.inf))), gap.shape)
         view = Viewpoint(spots[i, j].copy(), float(np.arctan2(unit[i, j, 1], unit[i, j, 0])))
         return Bridge(view, graph.centers[far[i]].copy(), float(gap[i, j]))
+
+    def retrace_path(self, snapshot: MapSnapshot, position: FloatArray, trail: FloatArray,
+                     yaw: float | None = None) -> PlannedPath | None:
+        """A path back along the flown ``trail`` ``(N, 3)`` into an unreachable part of the map with frontiers.
+
+        The path is the graph route from ``position`` ``(3,)`` to the trail point where the trail leaves
+        the reachable free space, then the trail itself, through the stretch without usable spheres, to
+        its first point in an unreachable free ball (see :mod:`flown_trail`). Of the crossings at most
+        ``TRAIL_GAP`` m of trail long, the cheapest (route cost plus trail length) into an unreachable part
+        with frontiers in view (:meth:`_frontiers_beyond`). ``None`` if there is none, or if the
+        vehicle is in no usable sphere or reaches every usable sphere.
+        """
+        split = self._split_graph(snapshot, position)
+        if split is None:
+            return None
+        p, graph, reachable, _ = split
+        pts = as_points(trail)
+        rows, cols = graph.containment(pts)
+        is_reachable = np.zeros(len(graph), dtype=bool)
+        is_reachable[reachable] = True
+        ours = is_reachable[cols]
+        in_reachable = np.zeros(len(pts), dtype=bool)
+        in_reachable[rows[ours]] = True
+        in_unreachable = np.zeros(len(pts), dtype=bool)
+        in_unreachable[rows[~ours]] = True
+        crossings = trail_crossings(pts, in_reachable, in_unreachable, TRAIL_GAP)
+        search = graph.search(p, yaw)
+        if not crossings or search is None:
+            return None
+        leg = np.full(len(pts), np.inf)  # cost of reaching each trail point through a reachable free ball
+        np.minimum.at(leg, rows[ours], graph.leg_costs(search, pts[rows[ours]], cols[ours]))
+        cache = self._map(snapshot)
+        for crossing in sorted(crossings, key=lambda c: leg[c.near] + c.length)[:PATH_ATTEMPTS]:
+            route = graph.route(search, pts[crossing.near])
+            if route is None or not self._frontiers_beyond(cache, pts[crossing.far]):
+                continue
+            waypoints = np.vstack([route.waypoints, crossing.waypoints(pts)[1:]])
+            return PlannedPath(waypoints, route.length + crossing.length, route.cost + crossing.length,
+                               route.spheres)
+        return None
+
+    def _frontiers_beyond(self, cache: _MapCache, point: FloatArray) -> bool:
+        """Whether a viewpoint in the spheres reachable from ``point`` could see enough frontiers.
+
+        Enough is what the explorer's relaxed stage asks for (half of ``min_frontiers_per_viewpoint``),
+        within ``frontier_visibility_distance`` of those spheres' free balls.
+        """
+        search = cache.graph.search(point)
+        if search is None or len(cache.frontiers) == 0:
+            return False
+        part = search.reachable
+        reach = cache.graph.free_radii[part] + self.options.frontier_visibility_distance
+        hits = cache.frontier_tree.query_ball_point(cache.graph.centers[part], reach)
+        found = np.unique(np.concatenate([np.asarray(h, dtype=np.int64) for h in hits]))
+        return len(found) >= max(1, self.options.min_frontiers_per_viewpoint // 2)
 
     def _split_graph(self, snapshot: MapSnapshot, position: FloatArray
                      ) -> tuple[FloatArray, SphereGraph, np.ndarray, np.ndarray] | None:

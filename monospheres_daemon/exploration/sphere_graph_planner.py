@@ -163,6 +163,21 @@ class SphereGraph:
         inside = np.linalg.norm(self.centers[near] - p, axis=1) <= self.free_radii[near] + TOLERANCE
         return near[inside]
 
+    def containment(self, points: FloatArray) -> tuple[IntArray, IntArray]:
+        """``(point, sphere)`` index pairs: each of the ``(N, 3)`` points with each free ball containing it.
+
+        Point indices are rows of ``points``, sphere indices graph indices; non-finite points are in none.
+        """
+        p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        finite = np.flatnonzero(np.isfinite(p).all(axis=1))
+        if len(self) == 0 or len(finite) == 0:
+            return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+        near = self.tree.query_ball_point(p[finite], self._max_free_radius + TOLERANCE)
+        rows = np.repeat(finite, [len(c) for c in near])
+        cols = np.concatenate([np.asarray(c, dtype=np.int64) for c in near])
+        inside = np.linalg.norm(self.centers[cols] - p[rows], axis=1) <= self.free_radii[cols] + TOLERANCE
+        return rows[inside], cols[inside]
+
     def search(self, start: FloatArray, yaw: float | None = None) -> GraphSearch | None:
         """Dijkstra from ``start`` (heading ``yaw``, rad) to every sphere; ``None`` if the start is in no free ball."""
         p = np.asarray(start, dtype=np.float64).reshape(3)

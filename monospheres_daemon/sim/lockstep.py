@@ -251,6 +251,7 @@ class LockstepLoop:
         volume = explored_volume(snapshot.sphere_centers, snapshot.sphere_radii, self.world.bounds,
                                  lk.volume_resolution)
         self.counters["refused_paths"] += self.pilot.refused_paths
+        self.counters.update({f"moves_{kind}": n for kind, n in self.cycle.moves.items()})
         return LockstepResult(
             world=self.world.name, seed=self.seed, ablations=self.ablations, record=record, snapshot=snapshot,
             trajectory=np.asarray(trajectory).reshape(-1, 3), visited=list(self.visited),

@@ -3,7 +3,12 @@ import pytest
 
 from monospheres_daemon.exploration.explorer import Explorer, PlanStatus
 from monospheres_daemon.exploration.options import ExplorationOptions, PlanningCycleOptions
-from monospheres_daemon.exploration.planning_cycle import RECONNECT_MOVES, CycleStatus, PlanningCycle
+from monospheres_daemon.exploration.planning_cycle import (
+    RECONNECT_MOVES,
+    TRAIL_MOVES,
+    CycleStatus,
+    PlanningCycle,
+)
 from monospheres_daemon.exploration.viewpoint_blocking import Viewpoint
 from monospheres_daemon.geometry import Box
 from monospheres_daemon.mapping.snapshot import MapSnapshot
@@ -181,4 +186,80 @@ def test_done_while_blocking_hides_the_viewpoints_on_some_frontiers_looks_again_
         decision = cycle.step(snap, np.zeros(3) if cycle.goal is None else cycle.goal.position, 0.0, 1.0 + k)
         statuses.append(decision.status)
     assert statuses[-1] == CycleStatus.DONE
-    assert cycle._reconnect_moves == RECONNECT_MOVES
+    assert cycle.reconnect_moves == RECONNECT_MOVES
+
+
+def split_tunnel(frontiers: bool = True) -> MapSnapshot:
+    """A tunnel whose spheres between x = 10 and x = 20 shrank below the planning radius after the vehicle
+    flew through: two corridors whose free balls are 6.6 m apart, frontiers beyond the far one."""
+    a_c, a_r = corridor(10.0, radius=2.5)
+    gap_c, gap_r = corridor(8.0, radius=1.2)
+    b_c, b_r = corridor(10.0, radius=2.5)
+    f = frontier_cluster([32.0, 0, 0], 30, 0.8) if frontiers else None
+    return snapshot_from_spheres(np.vstack([a_c, gap_c + [11.0, 0, 0], b_c + [20.0, 0, 0]]),
+                                 np.concatenate([a_r, gap_r, b_r]), frontiers=f)
+
+
+def fly_trail(cycle: PlanningCycle, *xs: float) -> None:
+    for x0, x1 in zip(xs[:-1], xs[1:], strict=True):
+        for x in np.linspace(x0, x1, int(abs(x1 - x0) * 4) + 1):
+            cycle.trail.add(np.array([x, 0.0, 0.0]))
+
+
+def test_done_with_a_split_graph_flies_back_along_the_flown_trail_into_the_part_with_frontiers():
+    cycle = make_cycle(done_confirmations=1)
+    snap = split_tunnel()
+    assert cycle.explorer.bridge_viewpoint(snap, np.zeros(3)) is None  # too wide a gap to look across
+    assert cycle.step(snap, np.zeros(3), 0.0, 0.0).status == CycleStatus.DONE  # no trail through it yet
+
+    cycle = make_cycle(done_confirmations=1)
+    fly_trail(cycle, 0.0, 30.0, 2.0)  # out through the tunnel and back, before its middle shrank
+    back = cycle.step(snap, np.array([2.0, 0, 0]), 0.0, 0.0)
+    assert back.status == CycleStatus.FOLLOW and back.viewpoint is None and "flown trail" in back.reason
+    w = back.path.waypoints
+    np.testing.assert_allclose(w[0], [2.0, 0, 0])
+    assert 18.3 <= w[-1][0] < 18.3 + cycle.trail.spacing  # the first trail point in the far part's free balls
+    inside_gap = w[(w[:, 0] > 11.7) & (w[:, 0] < 18.3)]
+    assert len(inside_gap) >= 5  # through the gap the path is the trail itself, a point a metre
+    np.testing.assert_allclose(inside_gap[:, 1:], 0.0, atol=1e-9)
+    assert back.path.length == pytest.approx(float(np.linalg.norm(np.diff(w, axis=0), axis=1).sum()))
+
+    on_the_way = cycle.step(snap, np.array([14.0, 0.2, 0]), 0.0, 5.0)  # kept, from where the vehicle is
+    assert on_the_way.status == CycleStatus.FOLLOW and "flown trail" in on_the_way.reason
+    np.testing.assert_allclose(on_the_way.path.waypoints[0], [14.0, 0.2, 0])
+    assert (on_the_way.path.waypoints[1:, 0] > 14.0 - 1e-9).all()  # what was flown already is dropped
+    arrived = cycle.step(snap, w[-1], 0.0, 10.0)  # over: the frontiers are reachable from there
+    assert arrived.status == CycleStatus.FOLLOW and arrived.new_goal
+    assert arrived.viewpoint.position[0] > 20.0
+
+
+def test_no_trail_back_into_a_part_without_frontiers_and_a_refused_path_drops_the_trail_being_flown():
+    cycle = make_cycle(done_confirmations=1)
+    fly_trail(cycle, 0.0, 30.0, 2.0)
+    assert cycle.step(split_tunnel(frontiers=False), np.array([2.0, 0, 0]), 0.0, 0.0).status == CycleStatus.DONE
+
+    cycle = make_cycle(done_confirmations=1)
+    fly_trail(cycle, 0.0, 30.0, 2.0)
+    snap = split_tunnel()
+    assert "flown trail" in cycle.step(snap, np.array([2.0, 0, 0]), 0.0, 0.0).reason
+    cycle.abandon_goal(block=False)  # a collision stop on the way: flown on from where the vehicle stopped
+    on = cycle.step(snap, np.array([6.0, 0, 0]), 0.0, 1.0)
+    assert on.status == CycleStatus.FOLLOW and "back along" in on.reason and "looks done" not in on.reason
+    np.testing.assert_allclose(on.path.waypoints[0], [6.0, 0, 0])
+    cycle.abandon_goal(block=True)  # a refused path: live points in its first metres
+    again = cycle.step(snap, np.array([6.0, 0, 0]), 0.0, 2.0)
+    assert again.status == CycleStatus.FOLLOW and "looks done" in again.reason  # planned anew: a second move
+    assert cycle.moves["trail"] == 2
+    for k in range(TRAIL_MOVES):  # each refused: the moves run out, then exploration is done
+        cycle.abandon_goal(block=True)
+        last = cycle.step(snap, np.array([6.0, 0, 0]), 0.0, 3.0 + k)
+    assert last.status == CycleStatus.DONE and cycle.moves["trail"] == TRAIL_MOVES
+    assert cycle.reconnect_moves == 0  # the other moves keep their own budget
+
+
+def test_planning_cycle_records_the_flown_trail():
+    cycle = make_cycle()
+    snap = corridor_map()
+    for k, x in enumerate(np.arange(0.0, 4.01, 0.5)):
+        cycle.step(snap, np.array([x, 0.0, 0.0]), 0.0, 0.25 * k)
+    np.testing.assert_allclose(cycle.trail.points[:, 0], [0, 1, 2, 3, 4])
