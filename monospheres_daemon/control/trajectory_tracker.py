@@ -259,20 +259,21 @@ class TrajectoryTracker:
         inp.current_velocity = state.velocity
         inp.current_acceleration = state.acceleration
         inp.target_acceleration = [0.0, 0.0, 0.0]
-        # Each axis moves on its own, unsynchronised. Time-synchronised, the slowest axis stretched the rest:
-        # a stop from 2 m/s took 6 s and 4.5 m, and after a replan that turned the path by 0.6 rad at
-        # 2 m/s the reference ran on along the old direction, 1.47 m off the new path (0.60 m now).
-        inp.synchronization = Synchronization.No
         if stop:
+            # Each axis brakes on its own: time-synchronised, an axis whose acceleration is above its small
+            # share would stretch the whole stop (a 1.5 m stop from 2 m/s took 6 s and 4.5 m).
             inp.control_interface = ControlInterface.Velocity
+            inp.synchronization = Synchronization.No
             inp.target_velocity = [0.0, 0.0, 0.0]
         else:
             inp.control_interface = ControlInterface.Position
+            inp.synchronization = Synchronization.Time
             inp.target_position = carrot
             inp.target_velocity = carrot_velocity * self._target_scale(carrot_velocity)
         if not _calculate(self._otg3, inp, traj):
             self.errors += 1
             inp.control_interface = ControlInterface.Velocity
+            inp.synchronization = Synchronization.No
             inp.target_velocity = [0.0, 0.0, 0.0]
             if not _calculate(self._otg3, inp, traj):
                 # the split limits cannot hold the current state: brake with the full per-axis limits

@@ -86,9 +86,8 @@ def _turned_at_cruise(angle: float = 0.6) -> tuple[ExplorationPilot, float, np.n
 
 
 def test_a_point_in_the_way_of_the_momentum_stops_even_if_the_new_path_turns_away_from_it():
-    """After a replan that turns the path at cruise speed the reference runs on along the old direction for
-    about a second before it follows the new path: a live point there must stop the vehicle, though the
-    path ahead misses it."""
+    """After a replan that turns the path at cruise speed the reference overshoots for metres before it
+    follows the new path: a live point there must stop the vehicle, though the path ahead misses it."""
     pilot, t, p0 = _turned_at_cruise()
     point = (p0 + np.array([3.5, 0.0, 0.0]))[None]
     path_ahead = pilot.tracker.preview(OPTS.safety_horizon, OPTS.prediction_step)
@@ -107,8 +106,8 @@ def test_the_momentum_stops_the_vehicle_only_where_braking_keeps_it_farther():
     stopping = pilot.tracker.motion_preview(o.safety_horizon, o.prediction_step, braking=True)
     # beside the first metre, which braking and coasting both fly: a stop would not help
     beside = (p0 + np.array([1.0, -1.3, 0.0]))[None]
-    # by the coasting line beyond where a brake ends (~1.45 m on): a stop keeps the vehicle away from it
-    beyond = (p0 + np.array([3.1, 0.0, 0.0]))[None]
+    # on the coasting line beyond where a brake ends (~1.45 m on): a stop keeps the vehicle away from it
+    beyond = (p0 + np.array([2.5, -0.6, 0.0]))[None]
     for point in (beside, beyond):
         assert not check_trajectory(path_ahead, point, o.safety_distance, o.prediction_step).hit
         assert check_trajectory(coasting, point, o.safety_distance, o.prediction_step).hit
