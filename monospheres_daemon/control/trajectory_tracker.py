@@ -253,7 +253,7 @@ class TrajectoryTracker:
         else:
             change = carrot_velocity - state.velocity
             push = change if np.hypot(change[0], change[1]) > _MIN_VELOCITY_CHANGE else carrot - state.position
-            self._set_limits(carrot - state.position, push, _MIN_AXIS_SHARE, speed_cap, along_travel=True)
+            self._set_limits(carrot - state.position, push, _MIN_AXIS_SHARE, speed_cap)
         inp = self._in3
         inp.current_position = state.position
         inp.current_velocity = state.velocity
@@ -322,26 +322,13 @@ class TrajectoryTracker:
         limits = np.sqrt(corner[ahead] ** 2 + 2.0 * a * (vertices[ahead] - s))
         return float(min(o.max_speed, limits.min(initial=np.inf)))
 
-    def _set_limits(self, travel: FloatArray, push: FloatArray, min_share: float, speed: float,
-                    along_travel: bool = False) -> None:
+    def _set_limits(self, travel: FloatArray, push: FloatArray, min_share: float, speed: float) -> None:
         """Per-axis limits: speed split along ``travel``, acceleration and jerk along ``push`` (the needed
-        velocity change), each share at least ``min_share`` and the x-y split of unit norm.
-
-        ``along_travel`` also splits ``speed`` between the horizontal and the vertical along ``travel``
-        (each at least ``_MIN_AXIS_SHARE``), so that the speed along a climbing or descending path keeps
-        to ``speed``. Otherwise the vertical limit is ``min(speed, max_vertical_speed)`` on its own.
-        """
+        velocity change), each share at least ``min_share`` and the x-y split of unit norm."""
         o = self.options
         v = _split(travel, min_share)
         a = _split(push, min_share)
-        horizontal, vertical = speed, min(speed, o.max_vertical_speed)
-        t = np.asarray(travel, dtype=np.float64)
-        n = float(np.linalg.norm(t))
-        if along_travel and n > 1e-9:
-            rise = abs(float(t[2])) / n
-            horizontal = speed * max(math.sqrt(max(1.0 - rise * rise, 0.0)), _MIN_AXIS_SHARE)
-            vertical = min(speed * max(rise, _MIN_AXIS_SHARE), o.max_vertical_speed)
-        self._in3.max_velocity = [horizontal * v[0], horizontal * v[1], vertical]
+        self._in3.max_velocity = [speed * v[0], speed * v[1], min(speed, o.max_vertical_speed)]
         self._in3.max_acceleration = [o.max_acceleration * a[0], o.max_acceleration * a[1], o.max_acceleration]
         self._in3.max_jerk = [o.max_jerk * a[0], o.max_jerk * a[1], o.max_jerk]
 

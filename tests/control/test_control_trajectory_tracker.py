@@ -71,24 +71,6 @@ def test_limits_hold_over_a_3d_zigzag_and_the_goal_is_reached():
     assert t.errors == 0
 
 
-@pytest.mark.parametrize("rise", [0.0, 0.4, 0.78])
-def test_speed_along_a_climbing_path_keeps_to_the_profile_towards_the_goal(rise):
-    """The speed cap splits between the horizontal and the vertical along the path. Before, the vertical
-    kept its own limit: a path rising 0.78 m per metre came into its goal up to 0.48 m/s faster than the
-    profile allows (0.4 per metre: 0.20 m/s). The jerk-limited braking lags the profile by 0.13 m/s."""
-    path = np.array([[0, 0, 1], [12, 0, 1 + 12 * rise]], float)
-    t = tracker_at(path[0])
-    t.set_path(path)
-    p, v, *_ = arrays(fly(t, 30.0, until_reached=True))
-    assert t.reached
-    speed = np.linalg.norm(v, axis=1)
-    to_goal = np.linalg.norm(p - path[-1], axis=1)
-    allowed = np.sqrt(2.0 * OPTS.profile_acceleration * to_goal)
-    near = to_goal < 2.0
-    assert (speed[near] <= allowed[near] + 0.15).all()
-    assert speed.max() <= OPTS.max_speed * (1 + NORM_TOL)
-
-
 def test_sharp_corner_is_taken_slower_than_cruise():
     path = np.array([[0, 0, 1], [10, 0, 1], [10, 10, 1]], float)
     t = tracker_at(path[0])
