@@ -200,7 +200,8 @@ class Explorer:
         split = self._split_graph(snapshot, position)
         if split is None:
             return None
-        p, graph, near, far = split
+        p, graph, search, far = split
+        near = search.reachable
         if tried is not None and len(tried):
             done = cKDTree(np.asarray(tried, dtype=np.float64).reshape(-1, 3)).query(graph.centers[far])[0]
             far = far[done > BRIDGE_GAP]
@@ -233,22 +234,21 @@ class Explorer:
         with frontiers in view (:meth:`_frontiers_beyond`). ``None`` if there is none, or if the
         vehicle is in no usable sphere or reaches every usable sphere.
         """
-        split = self._split_graph(snapshot, position)
+        split = self._split_graph(snapshot, position, yaw)
         if split is None:
             return None
-        p, graph, reachable, _ = split
+        p, graph, search, _ = split
         pts = as_points(trail)
         rows, cols = graph.containment(pts)
         is_reachable = np.zeros(len(graph), dtype=bool)
-        is_reachable[reachable] = True
+        is_reachable[search.reachable] = True
         ours = is_reachable[cols]
         in_reachable = np.zeros(len(pts), dtype=bool)
         in_reachable[rows[ours]] = True
         in_unreachable = np.zeros(len(pts), dtype=bool)
         in_unreachable[rows[~ours]] = True
         crossings = trail_crossings(pts, in_reachable, in_unreachable, TRAIL_GAP)
-        search = graph.search(p, yaw)
-        if not crossings or search is None:
+        if not crossings:
             return None
         leg = np.full(len(pts), np.inf)  # cost of reaching each trail point through a reachable free ball
         np.minimum.at(leg, rows[ours], graph.leg_costs(search, pts[rows[ours]], cols[ours]))
@@ -277,20 +277,21 @@ class Explorer:
         found = np.unique(np.concatenate([np.asarray(h, dtype=np.int64) for h in hits]))
         return len(found) >= max(1, self.options.min_frontiers_per_viewpoint // 2)
 
-    def _split_graph(self, snapshot: MapSnapshot, position: FloatArray
-                     ) -> tuple[FloatArray, SphereGraph, np.ndarray, np.ndarray] | None:
-        """``(position, graph, reachable, unreachable)`` graph indices from ``position`` ``(3,)``; ``None`` if
-        the vehicle is in no usable sphere, or if it reaches every usable sphere."""
+    def _split_graph(self, snapshot: MapSnapshot, position: FloatArray, yaw: float | None = None
+                     ) -> tuple[FloatArray, SphereGraph, GraphSearch, np.ndarray] | None:
+        """``(position, graph, search, unreachable)``: the graph search from ``position`` ``(3,)`` (heading
+        ``yaw``) and the graph indices it cannot reach; ``None`` if the vehicle is in no usable sphere, or if
+        it reaches every usable sphere."""
         p = np.asarray(position, dtype=np.float64).reshape(-1)
         graph = self._map(snapshot).graph
-        search = graph.search(p) if p.shape == (3,) and np.isfinite(p).all() else None
+        search = graph.search(p, yaw) if p.shape == (3,) and np.isfinite(p).all() else None
         if search is None:
             return None
         cut_off = np.ones(len(graph), dtype=bool)
         cut_off[search.reachable] = False
         if not cut_off.any():
             return None
-        return p, graph, search.reachable, np.flatnonzero(cut_off)
+        return p, graph, search, np.flatnonzero(cut_off)
 
     def plan_home(self, snapshot: MapSnapshot, position: FloatArray, home: FloatArray,
                   fenced: bool = False, partial: bool = False, yaw: float | None = None) -> PlannedPath | None:
