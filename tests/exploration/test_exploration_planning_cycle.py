@@ -257,6 +257,17 @@ def test_no_trail_back_into_a_part_without_frontiers_and_a_refused_path_drops_th
     assert cycle.reconnect_moves == 0  # the other moves keep their own budget
 
 
+def test_a_bridge_across_a_narrow_gap_comes_before_the_trail():
+    a_c, a_r = corridor(10.0, radius=2.5)
+    b_c, b_r = corridor(10.0, radius=2.5)
+    snap = snapshot_from_spheres(np.vstack([a_c, b_c + [16.0, 0, 0]]), np.concatenate([a_r, b_r]),
+                                 frontiers=frontier_cluster([28.0, 0, 0], 30, 0.8))  # free balls 2.6 m apart
+    cycle = make_cycle(done_confirmations=1)
+    fly_trail(cycle, 0.0, 26.0, 2.0)
+    first = cycle.step(snap, np.array([2.0, 0, 0]), 0.0, 0.0)
+    assert "gap" in first.reason and cycle.moves == {"straight": 0, "bridge": 1, "look": 0, "trail": 0}
+
+
 def test_planning_cycle_records_the_flown_trail():
     cycle = make_cycle()
     snap = corridor_map()

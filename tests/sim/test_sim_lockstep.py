@@ -40,6 +40,9 @@ def test_summary_and_report_files(small_field_run, tmp_path):
     data = json.loads((tmp_path / "run.json").read_text())
     assert data["explored_area_m2"] == pytest.approx(result.explored_area_m2)
     assert len(data["series"]["stamp"]) == len(data["series"]["explored_area_m2"])
+    moves = {k: v for k, v in data["counters"].items() if k.startswith("moves_")}
+    assert set(moves) == {"moves_straight", "moves_bridge", "moves_look", "moves_trail"}
+    assert all(isinstance(v, int) and v >= 0 for v in moves.values())
     assert all(p.stat().st_size > 10_000 for p in paths if p.suffix == ".png")
 
 
