@@ -36,9 +36,6 @@ class FlownTrail:
         self.spacing = spacing
         self._points: deque[FloatArray] = deque(maxlen=capacity)
 
-    def __len__(self) -> int:
-        return len(self._points)
-
     def add(self, position: FloatArray) -> None:
         """Record the vehicle at ``position`` ``(3,)`` if it is ``spacing`` from the last point kept.
 
