@@ -2,6 +2,10 @@
 
 The margin applies to the sides and the top; the floor of the box is the ground, which the map's
 obstacle points already keep the vehicle off, so a margin there would forbid low flight for nothing.
+
+A trajectory that starts outside the fenced region (a stop's braking can carry the vehicle a little past
+the margin) breaches only where it goes farther out than its start: otherwise every trajectory, also
+the one back inside, would breach at once, and the vehicle would hover at the fence for good.
 """
 
 from __future__ import annotations
@@ -17,7 +21,8 @@ from monospheres_daemon.geometry import Box, FloatArray
 class GeofenceVerdict:
     """Outcome of :func:`check_geofence`.
 
-    ``breach`` when some sample leaves the shrunk box; ``time_to_breach_s`` / ``sample_index`` name the
+    ``breach`` when some sample leaves the shrunk box (farther than the first sample, if that lies
+    outside); ``time_to_breach_s`` / ``sample_index`` name the
     first such sample (``inf`` / -1 otherwise). ``max_violation`` (m) is the farthest any sample lies
     outside the shrunk box (<= 0 when all are inside: minus the smallest inner clearance).
     Non-finite samples count as breaches.
@@ -38,7 +43,8 @@ def check_geofence(predicted: FloatArray, box: Box, margin: float, sample_dt: fl
     with np.errstate(invalid="ignore"):
         violation = np.maximum(lo - traj, traj - hi).max(axis=1)
     violation = np.where(np.isfinite(violation), violation, np.inf)
-    outside = np.flatnonzero(violation > 0.0)
+    start = float(violation[0])
+    outside = np.flatnonzero(violation > (max(start, 0.0) if np.isfinite(start) else 0.0))
     if len(outside) == 0:
         return GeofenceVerdict(False, np.inf, -1, float(violation.max()))
     first = int(outside[0])

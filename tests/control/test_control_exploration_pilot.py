@@ -59,6 +59,29 @@ def test_geofence_breach_stops():
     assert verdict.stopped and verdict.geofence.breach and "exploration box" in verdict.reason
 
 
+def test_a_stop_that_overshot_the_fence_does_not_keep_the_vehicle_there():
+    bounds = Box([-5, -5, 0], [8, 5, 5])  # fence at x = 7
+    pilot, t = flying_pilot(bounds)
+    assert pilot.check(np.zeros((0, 3)), t).stopped
+    for _ in range(300):
+        t += 0.02
+        pilot.step(t)
+    pilot.reset(np.array([7.3, 0.0, 2.0]), np.zeros(3), 0.0)  # braking carried it 0.3 m past the fence
+    back = np.array([[7.3, 0.0, 2.0], [2.0, 0.0, 2.0]])
+    assert pilot.follow(back, None, planned_at=t + 0.1)
+    for _ in range(10):
+        t += 0.02
+        pilot.step(t)
+        assert not pilot.check(np.zeros((0, 3)), t).stopped
+    onwards = np.array([[pilot.tracker.setpoint.position[0], 0.0, 2.0], [12.0, 0.0, 2.0]])
+    assert pilot.follow(onwards, None, planned_at=t + 0.1)
+    for _ in range(50):
+        t += 0.02
+        pilot.step(t)
+    verdict = pilot.check(np.zeros((0, 3)), t)
+    assert verdict.stopped and verdict.geofence.breach
+
+
 def test_preview_follows_the_path_ahead():
     pilot, _ = flying_pilot()
     pts = pilot.tracker.preview(3.0, 0.1)
