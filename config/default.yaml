@@ -54,6 +54,7 @@ exploration:
   min_planning_radius: 1.6  # spheres smaller than this are not used [m]
   clearance_weight: 50.0  # w in the edge cost d*(1 + w*s^2)
   clearance_radius: 4.0  # s = max(0, 1 - r/clearance_radius): spheres this large are not penalised [m]
+  viewpoint_margin: 1.0  # viewpoints keep this much more than the vehicle radius from their sphere's surface (as far as the sphere allows) [m]
   min_viewpoint_distance: 3.0  # viewpoints closer than this to the vehicle are not sampled [m]
   reaching_distance: 1.0  # a viewpoint counts as reached within this [m]
   replan_rate: 5.0  # planning iterations per second [Hz]
@@ -76,6 +77,7 @@ control:
   heading_change_per_metre: 0.314  # at most this heading change per metre travelled [rad/m]
   forward_facing: true  # forward-facing flight (FFF): yaw along the direction of motion
   min_alignment_distance: 1.5  # d_c: the last metres before a viewpoint flown purely translating [m]
+  max_heading_offset: 0.6  # FFF: the camera axis stays this close to the direction of motion (half the camera's FoV less the safety tube's angle ahead) [rad]
   heading_lookahead: 1.0  # forward direction = towards the path point this far ahead [m]
   yaw_preview_time: 0.5  # heading is taken this far ahead along the path to cover the yaw lag [s]
   turn_in_place_angle: 1.2  # FFF: with a larger heading error the vehicle stops and turns first [rad]

@@ -4,7 +4,11 @@ Forward-facing flight (FFF): the vehicle yaws along the horizontal direction of 
 point ``heading_lookahead`` ahead). Approaching a viewpoint with a heading, it turns towards that heading
 at ``heading_change_per_metre`` (rad per metre travelled) and holds it over the last
 ``min_alignment_distance`` metres (d_c), so the viewpoint is reached with d_c metres of pure translation.
-The turn starts ``d_c + |heading error| / heading_change_per_metre`` metres before the goal.
+
+The heading stays within ``max_heading_offset`` of the direction of motion, so the camera always sees
+where the vehicle goes (the live-cloud check knows only points in view): a viewpoint heading further
+from the approach is turned towards only that far. The turn starts ``d_c + |offset| /
+heading_change_per_metre`` metres before the goal.
 """
 
 from __future__ import annotations
@@ -35,9 +39,16 @@ def forward_heading(path: Polyline, position: FloatArray, progress: float, fallb
     return float(fallback_yaw)
 
 
+def goal_offset(forward_yaw: float, goal_heading: float, options: ControlOptions) -> float:
+    """The yaw offset (rad) from the forward direction to fly at the goal: towards ``goal_heading``, at most
+    ``max_heading_offset``."""
+    error = float(wrap_angle(goal_heading - forward_yaw))
+    return float(np.clip(error, -options.max_heading_offset, options.max_heading_offset))
+
+
 def alignment_distance(forward_yaw: float, goal_heading: float, options: ControlOptions) -> float:
-    """Distance before the goal (m) at which the turn to ``goal_heading`` starts: d_c plus the turn length."""
-    return options.min_alignment_distance + abs(float(wrap_angle(goal_heading - forward_yaw))) / (
+    """Distance before the goal (m) at which the turn towards ``goal_heading`` starts: d_c plus the turn length."""
+    return options.min_alignment_distance + abs(goal_offset(forward_yaw, goal_heading, options)) / (
         options.heading_change_per_metre)
 
 
@@ -53,12 +64,11 @@ def desired_heading(path: Polyline, position: FloatArray, progress: float, goal_
     forward = forward_heading(path, position, progress, current_yaw, options.heading_lookahead)
     if goal_heading is None or not math.isfinite(goal_heading):
         return float(wrap_angle(forward))
+    offset = goal_offset(forward, goal_heading, options)
     remaining = max(path.length - progress, 0.0)
-    if remaining <= options.min_alignment_distance:
-        return float(wrap_angle(goal_heading))
-    error = float(wrap_angle(goal_heading - forward))
-    turn_length = abs(error) / options.heading_change_per_metre
-    if turn_length <= 0.0:
-        return float(wrap_angle(forward))
-    fraction = float(np.clip((options.min_alignment_distance + turn_length - remaining) / turn_length, 0.0, 1.0))
-    return float(wrap_angle(forward + fraction * error))
+    turn_length = abs(offset) / options.heading_change_per_metre
+    if remaining <= options.min_alignment_distance or turn_length <= 0.0:
+        fraction = 1.0
+    else:
+        fraction = float(np.clip((options.min_alignment_distance + turn_length - remaining) / turn_length, 0.0, 1.0))
+    return float(wrap_angle(forward + fraction * offset))

@@ -24,6 +24,9 @@ class ControlOptions:
     forward_facing: bool = option(True, doc="forward-facing flight (FFF): yaw along the direction of motion")
     min_alignment_distance: float = option(1.5, lo=0.0, hi=50.0, unit="m",
                                            doc="d_c: the last metres before a viewpoint flown purely translating")
+    max_heading_offset: float = option(0.6, lo=0.0, hi=3.1416, unit="rad",
+                                       doc="FFF: the camera axis stays this close to the direction of motion "
+                                           "(half the camera's FoV less the safety tube's angle ahead)")
     heading_lookahead: float = option(1.0, lo=0.05, hi=20.0, unit="m",
                                       doc="forward direction = towards the path point this far ahead")
     yaw_preview_time: float = option(0.5, lo=0.0, hi=5.0, unit="s",

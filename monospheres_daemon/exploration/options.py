@@ -49,6 +49,9 @@ class ExplorationOptions:
     clearance_weight: float = option(50.0, lo=0.0, hi=10_000.0, doc="w in the edge cost d*(1 + w*s^2)")
     clearance_radius: float = option(4.0, lo=0.1, hi=100.0, unit="m",
                                      doc="s = max(0, 1 - r/clearance_radius): spheres this large are not penalised")
+    viewpoint_margin: float = option(1.0, lo=0.0, hi=10.0, unit="m",
+                                     doc="viewpoints keep this much more than the vehicle radius from their "
+                                         "sphere's surface (as far as the sphere allows)")
     min_viewpoint_distance: float = option(3.0, lo=0.0, hi=100.0, unit="m",
                                            doc="viewpoints closer than this to the vehicle are not sampled")
     reaching_distance: float = option(1.0, lo=0.05, hi=20.0, unit="m", doc="a viewpoint counts as reached within this")

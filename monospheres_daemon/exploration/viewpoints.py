@@ -1,14 +1,15 @@
 """Exploration viewpoint sampling (Section V-A): poses in reachable free space that face frontiers.
 
 Candidates are drawn only from spheres reachable from the vehicle in the sphere graph, at positions
-inside their free balls (the vehicle fits there), and biased towards frontiers: each sample picks a
-frontier (the *anchor*), one of the reachable spheres whose free ball comes within
-``frontier_visibility_distance`` of it, a uniform position in that free ball, and the heading that
-faces the anchor. A candidate is valid if it lies in the exploration bounds, outside the blocked
-regions, at least ``min_viewpoint_distance`` from the vehicle, and sees at least
-``min_frontiers_per_viewpoint`` frontiers: within ``frontier_visibility_distance`` and inside the
-horizontal (``viewpoint_fov``) and vertical (``viewpoint_vertical_fov``) field of view about its
-heading. Visibility ignores occlusion.
+inside their free balls shrunk by ``viewpoint_margin`` (the vehicle fits there with room to spare: a
+sphere bounded by a sparsely textured wall can reach up to the wall), and biased towards frontiers:
+each sample picks a frontier (the *anchor*), one of the reachable spheres whose free ball comes within
+``frontier_visibility_distance`` of it, a uniform position in that shrunk free ball (its centre when
+the margin is larger than the ball), and the heading that faces the anchor. A candidate is valid if
+it lies in the exploration bounds, outside the blocked regions, at least ``min_viewpoint_distance``
+from the vehicle, and sees at least ``min_frontiers_per_viewpoint`` frontiers: within
+``frontier_visibility_distance`` and inside the horizontal (``viewpoint_fov``) and vertical
+(``viewpoint_vertical_fov``) field of view about its heading. Visibility ignores occlusion.
 """
 
 from __future__ import annotations
@@ -127,7 +128,8 @@ def sample_viewpoints(
 
     direction = rng.normal(size=(len(local), 3))
     direction /= np.maximum(np.linalg.norm(direction, axis=1), 1e-12)[:, None]
-    depth = free[local] * rng.random(len(local)) ** (1.0 / 3.0)
+    room = np.maximum(free[local] - options.viewpoint_margin, 0.0)
+    depth = room * rng.random(len(local)) ** (1.0 / 3.0)
     positions = centers[local] + direction * depth[:, None]
     to_anchor = anchor - positions
     headings = np.arctan2(to_anchor[:, 1], to_anchor[:, 0])

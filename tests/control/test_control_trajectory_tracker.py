@@ -84,7 +84,9 @@ def test_sharp_corner_is_taken_slower_than_cruise():
 
 
 def test_yaw_equals_the_viewpoint_heading_over_the_last_d_c_metres():
-    for goal_heading in (2.5, -1.0, math.pi / 2):
+    """Within the heading offset the viewpoint heading itself; further off, the offset on its side."""
+    for goal_heading in (0.5, -0.3, 2.5, -1.0, math.pi / 2):
+        expected = float(np.clip(goal_heading, -OPTS.max_heading_offset, OPTS.max_heading_offset))
         path = np.array([[0, 0, 1], [14, 0, 1]], float)
         t = tracker_at(path[0])
         t.set_path(path, goal_heading=goal_heading)
@@ -92,7 +94,7 @@ def test_yaw_equals_the_viewpoint_heading_over_the_last_d_c_metres():
         assert_within_limits(p, v, a, yaw, yaw_rate)
         last = remaining <= OPTS.min_alignment_distance
         assert last.sum() > 10
-        assert np.abs(wrap_angle(yaw[last] - goal_heading)).max() < 0.02
+        assert np.abs(wrap_angle(yaw[last] - expected)).max() < 0.02
         early = remaining > 10.0
         np.testing.assert_allclose(yaw[early], 0.0, atol=0.02)
 

@@ -1,3 +1,5 @@
+import dataclasses
+
 import numpy as np
 from exploration_maps import corridor, frontier_cluster, snapshot_from_spheres
 from scipy.spatial import cKDTree
@@ -68,6 +70,28 @@ def test_viewpoints_only_in_reachable_free_space():
     assert np.isfinite(search.costs[cands.spheres]).all()
     _, _, other = _sample(snap, [0.0, 12.0, 0])  # the other island has valid viewpoints of its own
     assert len(other) > 0 and (other.positions[:, 1] > 9.0).all()
+
+
+def test_viewpoints_keep_the_margin_inside_their_sphere():
+    snap, _, _ = _two_islands()
+    graph, _, cands = _sample(snap, [0.0, 0, 0])
+    depth = np.linalg.norm(cands.positions - graph.centers[cands.spheres], axis=1)
+    room = graph.free_radii[cands.spheres] - OPTS.viewpoint_margin
+    assert OPTS.viewpoint_margin > 0.0 and (room > 0.0).all()
+    assert (depth <= room + 1e-9).all()
+    assert depth.max() > 0.8 * room.max()  # the shrunk ball is used, not only its centre
+    flush = dataclasses.replace(OPTS, viewpoint_margin=0.0)
+    graph0, _, wide = _sample(snap, [0.0, 0, 0], opts=flush)
+    depth0 = np.linalg.norm(wide.positions - graph0.centers[wide.spheres], axis=1)
+    assert (depth0 > graph0.free_radii[wide.spheres] - OPTS.viewpoint_margin).any()
+
+
+def test_a_margin_larger_than_the_free_ball_gives_its_centre():
+    snap, _, _ = _two_islands()
+    huge = dataclasses.replace(OPTS, viewpoint_margin=5.0)
+    graph, _, cands = _sample(snap, [0.0, 0, 0], opts=huge)
+    assert len(cands) > 0
+    np.testing.assert_allclose(cands.positions, graph.centers[cands.spheres], atol=1e-12)
 
 
 def test_no_viewpoint_outside_the_bounds():
