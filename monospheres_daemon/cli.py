@@ -22,6 +22,8 @@ COMMANDS: list[tuple[tuple[str, ...], str, str]] = [
     (("bench", "planning"), "monospheres_daemon.bench.planning", "time exploration planning on a synthetic maze map"),
     (("sim", "render"), "monospheres_daemon.commands.sim_render", "draw a simulated world (top-down and oblique)"),
     (("bench", "explore"), "monospheres_daemon.bench.explore", "one lockstep exploration run with report"),
+    (("bench", "viewpoint-clearance"), "monospheres_daemon.bench.viewpoint_clearance",
+     "how near sampled viewpoints lie to the true surfaces, per viewpoint margin"),
     (("bench", "sim"), "monospheres_daemon.bench.sim", "simulator speed: simulated seconds per wall-clock second"),
     (("sitl",), "monospheres_daemon.commands.sitl", "run the PX4-like SITL vehicle (MAVLink on 127.0.0.1)"),
     (("run",), "monospheres_daemon.commands.run", "run the autonomy daemon"),
