@@ -80,8 +80,7 @@ def viewpoint_clearance(snapshot: MapSnapshot, world: World, T_vio_world: RigidT
                                    world.bounds, None, np.random.default_rng(seed))
     if len(candidates) == 0:
         return ViewpointClearance(margin, 0, 0.0, tuple(0.0 for _ in NEAR), float("nan"), float("nan"))
-    truth = T_vio_world.inverse()
-    clearance = world.signed_distance(np.array([truth.apply(p) for p in candidates.positions]))
+    clearance = world.signed_distance(T_vio_world.inverse().apply(candidates.positions))
     return ViewpointClearance(
         margin=margin,
         valid=len(candidates),

@@ -22,10 +22,9 @@ class GeofenceVerdict:
     """Outcome of :func:`check_geofence`.
 
     ``breach`` when some sample leaves the shrunk box (farther than the first sample, if that lies
-    outside); ``time_to_breach_s`` / ``sample_index`` name the
-    first such sample (``inf`` / -1 otherwise). ``max_violation`` (m) is the farthest any sample lies
-    outside the shrunk box (<= 0 when all are inside: minus the smallest inner clearance).
-    Non-finite samples count as breaches.
+    outside); ``time_to_breach_s`` / ``sample_index`` name the first such sample (``inf`` / -1
+    otherwise). ``max_violation`` (m) is the farthest any sample lies outside the shrunk box (<= 0 when
+    all are inside: minus the smallest inner clearance). Non-finite samples count as breaches.
     """
 
     breach: bool
