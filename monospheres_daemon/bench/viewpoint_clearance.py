@@ -22,7 +22,7 @@ from threadpoolctl import threadpool_limits
 from monospheres_daemon.config import load_settings
 from monospheres_daemon.exploration.options import ExplorationOptions
 from monospheres_daemon.exploration.sphere_graph_planner import SphereGraph
-from monospheres_daemon.exploration.viewpoints import sample_viewpoints
+from monospheres_daemon.exploration.viewpoints import ViewpointCandidates, sample_viewpoints
 from monospheres_daemon.geometry import FloatArray, RigidTransform
 from monospheres_daemon.mapping.snapshot import MapSnapshot
 from monospheres_daemon.sim.lockstep import LockstepLoop
@@ -74,10 +74,9 @@ def viewpoint_clearance(snapshot: MapSnapshot, world: World, T_vio_world: RigidT
     graph = SphereGraph(snapshot, opts, vehicle_radius)
     search = graph.search(np.asarray(position, dtype=np.float64))
     frontiers = snapshot.frontiers
-    if search is None or len(frontiers) == 0:
-        return ViewpointClearance(margin, 0, 0.0, tuple(0.0 for _ in NEAR), float("nan"), float("nan"))
-    candidates = sample_viewpoints(graph, search, frontiers, cKDTree(frontiers), np.arange(len(frontiers)), opts,
-                                   world.bounds, None, np.random.default_rng(seed))
+    candidates = ViewpointCandidates.empty() if search is None or len(frontiers) == 0 else sample_viewpoints(
+        graph, search, frontiers, cKDTree(frontiers), np.arange(len(frontiers)), opts, world.bounds, None,
+        np.random.default_rng(seed))
     if len(candidates) == 0:
         return ViewpointClearance(margin, 0, 0.0, tuple(0.0 for _ in NEAR), float("nan"), float("nan"))
     clearance = world.signed_distance(T_vio_world.inverse().apply(candidates.positions))
